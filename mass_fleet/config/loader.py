@@ -1,0 +1,279 @@
+"""YAML scenario file -> validated :class:`Scenario`, with errors a person can act on.
+
+Every problem is reported as ``file:line: field.path: what is wrong`` (the line of the offending
+key or value, or of the enclosing mapping when a key is missing), all problems at once, never a
+traceback. ``--set key.path=value`` overrides are applied before validation and reported as
+``--set key.path=value: ...`` when they are wrong.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import ValidationError
+
+from mass_fleet.config.models import Scenario
+from mass_fleet.core.graph import Graph
+from mass_fleet.errors import ConfigError
+
+PathPart = str | int
+
+_PYDANTIC_MESSAGES = {
+    "extra_forbidden": "unknown key",
+    "missing": "required field is missing",
+    "float_type": "must be a number",
+    "int_type": "must be a whole number",
+    "bool_type": "must be true or false",
+    "string_type": "must be a string",
+    "list_type": "must be a list",
+    "tuple_type": "must be a list",
+    "model_type": "must be a mapping",
+    "dict_type": "must be a mapping",
+}
+
+
+def _message(err: dict[str, Any]) -> str:
+    kind = err["type"]
+    ctx = err.get("ctx") or {}
+    if kind in ("greater_than", "greater_than_equal", "less_than_equal"):
+        op = {"greater_than": ">", "greater_than_equal": ">=", "less_than_equal": "<="}[kind]
+        bound = next(iter(ctx.values()), "?")
+        return f"must be {op} {bound}, got {err.get('input')!r}"
+    if kind == "literal_error":
+        return f"must be one of {ctx.get('expected', '?')}, got {err.get('input')!r}"
+    if kind in ("too_short", "too_long"):
+        return err["msg"][0].lower() + err["msg"][1:]
+    return _PYDANTIC_MESSAGES.get(kind, err["msg"])
+
+
+def format_path(path: Sequence[PathPart]) -> str:
+    out = ""
+    for part in path:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "(document)"
+
+
+class _Document:
+    """The parsed YAML plus its node tree, to find the line of any field path."""
+
+    def __init__(self, text: str, filename: str) -> None:
+        self.filename = filename
+        loader = yaml.SafeLoader(text)
+        try:
+            self.root = loader.get_single_node()
+            if self.root is None:
+                raise ConfigError([f"{filename}:1: (document): file is empty"])
+            self._reject_duplicate_keys(self.root)
+            self.data = loader.construct_document(self.root)
+        except yaml.MarkedYAMLError as exc:
+            mark = exc.problem_mark or exc.context_mark
+            line = mark.line + 1 if mark else 1
+            raise ConfigError([f"{filename}:{line}: (document): not valid YAML: {exc.problem}"]) from None
+        except yaml.YAMLError as exc:
+            raise ConfigError([f"{filename}:1: (document): not valid YAML: {exc}"]) from None
+        finally:
+            loader.dispose()
+
+    def _reject_duplicate_keys(self, node: yaml.Node) -> None:
+        problems = []
+        stack = [(node, ())]
+        while stack:
+            current, path = stack.pop()
+            if isinstance(current, yaml.MappingNode):
+                seen: set[str] = set()
+                for key, value in current.value:
+                    name = str(key.value)
+                    if name in seen:
+                        problems.append(
+                            f"{self.filename}:{key.start_mark.line + 1}: "
+                            f"{format_path((*path, name))}: duplicate key"
+                        )
+                    seen.add(name)
+                    stack.append((value, (*path, name)))
+            elif isinstance(current, yaml.SequenceNode):
+                stack.extend((v, (*path, i)) for i, v in enumerate(current.value))
+        if problems:
+            raise ConfigError(sorted(problems))
+
+    def line_of(self, path: Sequence[PathPart], key_itself: bool = False) -> int:
+        """Line of the node at ``path``; of the deepest existing ancestor if it does not exist."""
+        node = self.root
+        line = node.start_mark.line + 1
+        for part in path:
+            child = None
+            key_node = None
+            if isinstance(node, yaml.MappingNode):
+                for k, v in node.value:
+                    if k.value == part:
+                        key_node, child = k, v
+                        break
+            elif isinstance(node, yaml.SequenceNode) and isinstance(part, int):
+                if 0 <= part < len(node.value):
+                    child = node.value[part]
+            if child is None:
+                return line
+            node = child
+            line = (key_node if key_itself and key_node is not None else child).start_mark.line + 1
+        return line
+
+
+def _apply_overrides(data: Any, overrides: Iterable[str]) -> list[str]:
+    """Apply ``a.b[2].c=value`` overrides in place; returns problems."""
+    problems = []
+    for item in overrides:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            problems.append(f"--set {item}: expected key.path=value")
+            continue
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError:
+            value = raw
+        parts: list[PathPart] = []
+        for chunk in key.replace("]", "").split("."):
+            name, *indices = chunk.split("[")
+            if name:
+                parts.append(name)
+            parts.extend(int(i) for i in indices if i.isdigit())
+        target = data
+        try:
+            for part in parts[:-1]:
+                if isinstance(part, str) and isinstance(target, dict) and part not in target:
+                    target[part] = {}
+                target = target[part]
+            target[parts[-1]] = value
+        except (KeyError, IndexError, TypeError):
+            problems.append(f"--set {item}: no such field {key}")
+    return problems
+
+
+def _semantic_problems(scenario: Scenario) -> list[tuple[tuple[PathPart, ...], str]]:
+    """Checks a schema cannot express: the graph, the formation size, rates and bounds."""
+    problems: list[tuple[tuple[PathPart, ...], str]] = []
+    fleet = scenario.fleet
+    n = fleet.agent_count
+    good_edges = []
+    for k, (a, b) in enumerate(fleet.edges):
+        bad = [x for x in (a, b) if not 1 <= x <= n]
+        if bad:
+            problems.append(
+                (("fleet", "edges", k), f"edge [{a}, {b}] names agent {bad[0]}, but the formation has agents 1..{n}")
+            )
+        elif a == b:
+            problems.append((("fleet", "edges", k), f"edge [{a}, {b}] links agent {a} to itself"))
+        else:
+            good_edges.append((a, b))
+    if problems:
+        return problems
+    graph = Graph.from_edges(n, good_edges)
+    if not graph.is_connected():
+        reached = _component_of_leader(graph)
+        cut = sorted(i + 1 for i in range(n) if i not in reached)
+        problems.append((("fleet", "edges"), f"graph is not connected: agents {cut} cannot reach agent 1"))
+        return problems
+    run = scenario.run
+    ratio = run.control_period_s / run.dt_s
+    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+        problems.append(
+            (("run", "dt_s"), f"control period {run.control_period_s:g} s is not a whole multiple of dt_s {run.dt_s:g} s")
+        )
+    bound = graph.consensus_period_bound_s(scenario.control.gains.beta)
+    if run.control_period_s >= bound:
+        problems.append(
+            (
+                ("run", "control_rate_hz"),
+                f"{run.control_rate_hz:g} Hz (Tc = {run.control_period_s:.4g} s) breaks the consensus stability "
+                f"bound beta*Tc < 2/lambda_max(I+Delta+L): Tc must be < {bound:.3f} s, "
+                f"i.e. a control rate above {1.0 / bound:.2f} Hz",
+            )
+        )
+    source = scenario.source
+    if source.speed_m_s > 0 and source.end_m is None:
+        problems.append((("source", "end_m"), "a moving source (speed_m_s > 0) needs end_m, its direction and stop"))
+    names = [o.name for o in scenario.obstacles]
+    for k, name in enumerate(names):
+        if name in names[:k]:
+            problems.append((("obstacles", k, "name"), f"obstacle name {name!r} is used twice"))
+    for k, o in enumerate(scenario.obstacles):
+        if o.end_m is not None and math.hypot(*o.velocity_m_s) == 0:
+            problems.append((("obstacles", k, "end_m"), "end_m given for an obstacle that does not move"))
+    return problems
+
+
+def _component_of_leader(graph: Graph) -> set[int]:
+    seen, frontier = {0}, [0]
+    while frontier:
+        for j in graph.neighbours[frontier.pop()]:
+            if j not in seen:
+                seen.add(j)
+                frontier.append(j)
+    return seen
+
+
+def low_degree_warnings(scenario: Scenario) -> list[str]:
+    """MODEL.md: agents with fewer than three neighbours can see their stencil degenerate."""
+    graph = scenario_graph(scenario)
+    return [
+        f"agent {i + 1} has only {len(nbrs)} neighbour(s); the gradient stencil can degenerate (give it >= 3)"
+        for i, nbrs in enumerate(graph.neighbours)
+        if len(nbrs) < 3
+    ]
+
+
+def scenario_graph(scenario: Scenario) -> Graph:
+    return Graph.from_edges(scenario.fleet.agent_count, scenario.fleet.edges)
+
+
+def parse_scenario(text: str, filename: str = "<scenario>", overrides: Iterable[str] = ()) -> Scenario:
+    """Parse and validate a scenario; raise :class:`ConfigError` listing every problem."""
+    doc = _Document(text, filename)
+    data = doc.data
+    if not isinstance(data, dict):
+        raise ConfigError([f"{filename}:1: (document): a scenario is a mapping of sections, got {type(data).__name__}"])
+    overrides = list(overrides)
+    problems = _apply_overrides(data, overrides)
+    if problems:
+        raise ConfigError(problems)
+    overridden = {o.partition("=")[0].replace("[", ".").replace("]", "") for o in overrides}
+
+    def where(path: Sequence[PathPart], key_itself: bool = False) -> str:
+        dotted = ".".join(str(p) for p in path)
+        for o in overridden:
+            if dotted == o or dotted.startswith(o + "."):
+                return f"--set {o}"
+        return f"{filename}:{doc.line_of(path, key_itself)}"
+
+    try:
+        scenario = Scenario.model_validate(data)
+    except ValidationError as exc:
+        lines = []
+        for err in exc.errors():
+            loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith(("function-", "tagged"))))
+            message = _message(err)
+            if err["type"] == "missing" and loc and isinstance(loc[-1], int):
+                loc, message = loc[:-1], f"needs {loc[-1] + 1} or more items, got {loc[-1]}"
+            lines.append((where(loc, key_itself=err["type"] == "extra_forbidden"), format_path(loc), message))
+        raise ConfigError([f"{w}: {p}: {m}" for w, p, m in lines]) from None
+    semantic = _semantic_problems(scenario)
+    if semantic:
+        raise ConfigError([f"{where(p)}: {format_path(p)}: {m}" for p, m in semantic])
+    return scenario
+
+
+def load_scenario(path: str | Path, overrides: Iterable[str] = ()) -> Scenario:
+    """Read and validate a scenario file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError([f"{path}: cannot read: {exc.strerror}"]) from None
+    except UnicodeDecodeError:
+        raise ConfigError([f"{path}:1: (document): not a text file (UTF-8)"]) from None
+    return parse_scenario(text, str(path), overrides)

@@ -1,0 +1,46 @@
+"""A simulated sensor suite: what an agent perceives of the world's truth.
+
+Shared by the in-process simulator and the companion's simulated sensor driver, so both perceive
+identically. A real driver (a gas sensor, a range beacon, a lidar) would replace this, not the law.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from mass_fleet.core.jit import kernel
+
+
+def sensor_noise_stream(seed: int, agent_id: int) -> np.random.Generator:
+    """The noise generator of agent ``agent_id`` (1-based) in run ``seed``: the same in sim and fleet.
+
+    One standard-normal draw per control tick, scaled by ``source.sensor_noise``.
+    """
+    return np.random.default_rng([seed, agent_id])
+
+
+@kernel
+def source_range(x: float, y: float, cx: float, cy: float, beacon: bool) -> float:
+    """``rho_t``: the range-beacon reading, or 1 where the scenario switches the beacon off."""
+    if not beacon:
+        return 1.0
+    return math.sqrt((x - cx) ** 2 + (y - cy) ** 2)
+
+
+@kernel
+def perceive_obstacles(
+    x: float, y: float, centres_m: np.ndarray, radii_m: np.ndarray, sensing_range_m: float, perceived: np.ndarray
+) -> float:
+    """Mark in ``perceived`` (M,) the obstacles whose edge is within range; return the nearest edge.
+
+    ``sensing_range_m`` may be ``inf`` (all obstacles perceived). The nearest edge distance (inf
+    when none is perceived) is what the leader's shrink decision uses.
+    """
+    nearest = math.inf
+    for m in range(radii_m.shape[0]):
+        edge = math.sqrt((x - centres_m[m, 0]) ** 2 + (y - centres_m[m, 1]) ** 2) - radii_m[m]
+        perceived[m] = edge <= sensing_range_m
+        if perceived[m] and edge < nearest:
+            nearest = edge
+    return nearest

@@ -1,0 +1,1 @@
+"""Run reports: result files and plots."""

@@ -1,0 +1,258 @@
+"""In-process simulator: the whole fleet, and many runs of it, without a network.
+
+Every agent's law is the core's :func:`agent_tick_kernel`, called once per control tick with
+exactly the data that agent would have received over the bus: its neighbours' samples of this
+tick, their consensus errors of the previous tick and the leader's scale. Physics steps at
+``run.dt_s`` between ticks under a zero-order hold; the figures are folded in at every physics
+step. Runs are independent, so a sweep spreads them over the cores (``numba.prange``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numba import prange
+
+from mass_fleet.core.jit import parallel_kernel
+
+from mass_fleet.config import build
+from mass_fleet.config.models import Scenario
+from mass_fleet.core.dynamics import integrate
+from mass_fleet.core.formation import shrink_step
+from mass_fleet.core.law import LawParams, agent_tick_kernel
+from mass_fleet.core.metrics import MetricsAccumulator, MetricsState, RunFigures, copy_run, observe_sample, private_state
+from mass_fleet.core.sensing import perceive_obstacles, sensor_noise_stream, source_range
+from mass_fleet.core.world import ObstacleParams, SourceParams, gaussian_sum, obstacle_centres_into, source_centre, widths_into
+
+ProgressCallback = Callable[[float, int], None]
+"""Called with (sim time, runs still going) about once per simulated second."""
+
+
+@dataclass
+class Trajectory:
+    """Physics-rate samples of one run (recorded for single runs only)."""
+
+    t_s: np.ndarray
+    positions_m: np.ndarray
+    """(T, N, 2)"""
+    velocities_m_s: np.ndarray
+    scale: np.ndarray
+    source_centres_m: np.ndarray
+    """(T, 2)"""
+    obstacle_centres_m: np.ndarray
+    """(T, M, 2)"""
+
+
+@dataclass
+class BatchResult:
+    seeds: list[int]
+    figures: list[RunFigures]
+    trajectory: Trajectory | None
+
+
+class FleetState:
+    """Positions, velocities and the law's memory of every agent of every run (runs first)."""
+
+    def __init__(self, runs: int, start_m: np.ndarray) -> None:
+        n = start_m.shape[0]
+        self.pos = np.broadcast_to(np.asarray(start_m, dtype=float), (runs, n, 2)).copy()
+        self.vel = np.zeros((runs, n, 2))
+        self.filtered = np.zeros((runs, n, 2))
+        self.estimate = np.zeros((runs, n, 2))
+        self.error = np.zeros((runs, n, 2))
+        self.scale = np.ones(runs)
+        self.target = np.ones(runs)
+
+
+@parallel_kernel
+def _run_chunk(
+    first_step: int, n_ticks: int, substeps: int, dt: float, total_steps: int,
+    src: SourceParams, obs: ObstacleParams, p: LawParams, sensing_range: float, beacon: bool, speed_max: float,
+    index: np.ndarray, slot_valid: np.ndarray, offsets: np.ndarray,
+    pos: np.ndarray, vel: np.ndarray, filtered: np.ndarray, estimate: np.ndarray, error: np.ndarray,
+    scale: np.ndarray, target: np.ndarray, noise: np.ndarray, ms: MetricsState,
+    rec_pos: np.ndarray, rec_vel: np.ndarray, rec_scale: np.ndarray,
+) -> None:
+    """Advance every run by ``n_ticks`` control ticks (fewer once it stops), runs in parallel."""
+    n, k_max, m_obs = pos.shape[1], index.shape[1], obs.radii_m.shape[0]
+    record = rec_pos.shape[0] > 0
+    for r in prange(pos.shape[0]):
+        # Each run works on private copies: threads sharing arrays would contend on their
+        # reference counts (atomic updates on every call), which serialised them.
+        src_r = SourceParams(
+            src.amplitudes.copy(), src.widths0_m.copy(), src.start_m.copy(), src.direction.copy(), src.speed_m_s,
+            src.stop_time_s, src.sinusoid_amplitude_m, src.sinusoid_omega_rad_s, src.scaling_period_s,
+            src.scaling_factors.copy(),
+        )
+        obs_r = ObstacleParams(obs.centres0_m.copy(), obs.radii_m.copy(), obs.velocities_m_s.copy(), obs.stop_times_s.copy())
+        radii = obs_r.radii_m
+        pos_r, vel_r = pos[r].copy(), vel[r].copy()
+        filt_r, est_r, err_r = filtered[r].copy(), estimate[r].copy(), error[r].copy()
+        ms_r = private_state(ms)
+        copy_run(ms, r, ms_r, 0)
+        index_r, valid_r, offsets_r, noise_r = index.copy(), slot_valid.copy(), offsets.copy(), noise[r].copy()
+        scale_r, target_r = scale[r], target[r]
+        centres = np.zeros((m_obs, 2))
+        widths = np.zeros_like(src_r.widths0_m)
+        psi = np.zeros(n)
+        perceived = np.zeros((n, m_obs), dtype=np.bool_)
+        accel = np.zeros((n, 2))
+        new_error = np.zeros((n, 2))
+        nb_pos = np.zeros((k_max, 2))
+        nb_psi = np.zeros(k_max)
+        nb_err = np.zeros((k_max, 2))
+        nb_off = np.zeros((k_max, 2))
+        step = first_step
+        for tick in range(n_ticks):
+            if step >= total_steps or not ms_r.active[0]:
+                break
+            t = step * dt
+            cx, cy = source_centre(src_r, t)
+            widths_into(src_r, t, widths)
+            obstacle_centres_into(obs_r, t, centres)
+            leader_edge = math.inf
+            for i in range(n):
+                psi[i] = gaussian_sum(src_r.amplitudes, widths, cx, cy, pos_r[i, 0], pos_r[i, 1]) + noise_r[i, tick]
+                edge = perceive_obstacles(pos_r[i, 0], pos_r[i, 1], centres, radii, sensing_range, perceived[i])
+                if i == 0:
+                    leader_edge = edge
+            scale_r, target_r = shrink_step(
+                scale_r, target_r, leader_edge, p.shrink_zeta, p.shrink_d0_m, p.shrink_hysteresis_m, p.shrink_rate_per_s,
+                p.period_s,
+            )
+            for i in range(n):
+                for k in range(k_max):
+                    j = index_r[i, k]
+                    nb_pos[k, 0], nb_pos[k, 1] = pos_r[j, 0], pos_r[j, 1]
+                    nb_psi[k] = psi[j]
+                    nb_err[k, 0], nb_err[k, 1] = err_r[j, 0], err_r[j, 1]
+                    nb_off[k, 0], nb_off[k, 1] = offsets_r[j, 0], offsets_r[j, 1]
+                rho_t = source_range(pos_r[i, 0], pos_r[i, 1], cx, cy, beacon)
+                ux, uy, gx, gy, ghx, ghy, ex, ey, _ = agent_tick_kernel(
+                    pos_r[i], vel_r[i], psi[i], rho_t, centres, radii, perceived[i], offsets_r[i],
+                    nb_pos, nb_psi, nb_pos, nb_err, nb_off, valid_r[i], filt_r[i], est_r[i], scale_r, p,
+                )
+                accel[i, 0], accel[i, 1] = ux, uy
+                filt_r[i, 0], filt_r[i, 1] = gx, gy
+                est_r[i, 0], est_r[i, 1] = ghx, ghy
+                new_error[i, 0], new_error[i, 1] = ex, ey
+            err_r[:] = new_error  # neighbours read last tick's errors: update only after everyone
+            for _ in range(substeps):
+                for i in range(n):
+                    pos_r[i, 0], pos_r[i, 1], vel_r[i, 0], vel_r[i, 1] = integrate(
+                        pos_r[i, 0], pos_r[i, 1], vel_r[i, 0], vel_r[i, 1], accel[i, 0], accel[i, 1], dt, speed_max
+                    )
+                step += 1
+                ts = step * dt
+                cx, cy = source_centre(src_r, ts)
+                obstacle_centres_into(obs_r, ts, centres)
+                observe_sample(ms_r, 0, ts, pos_r, vel_r, cx, cy, centres, radii, scale_r)
+                if record:
+                    rec_pos[step] = pos_r
+                    rec_vel[step] = vel_r
+                    rec_scale[step] = scale_r
+        pos[r], vel[r], filtered[r], estimate[r], error[r] = pos_r, vel_r, filt_r, est_r, err_r
+        scale[r], target[r] = scale_r, target_r
+        copy_run(ms_r, 0, ms, r)
+
+
+class _SensorNoise:
+    """Per-(run, agent) sensor noise, one draw per agent per tick from its own stream.
+
+    Drawn in blocks of many ticks (numpy's normal stream is the same whether drawn one at a time or
+    in blocks), because a call per stream per chunk costs more than the draws themselves.
+    """
+
+    def __init__(self, seeds: Sequence[int], agents: int, sigma: float, max_bytes: int = 64 << 20) -> None:
+        self.sigma = sigma
+        self.streams = [[sensor_noise_stream(s, a + 1) for a in range(agents)] for s in seeds]
+        self.block = max(1, min(2000, max_bytes // (8 * len(seeds) * agents)))
+        self.buffer = np.zeros((len(seeds), agents, 0))
+        self.cursor = 0
+
+    def take(self, ticks: int) -> np.ndarray:
+        """(runs, agents, ticks) noise for the next ``ticks`` ticks."""
+        if self.sigma == 0.0:
+            return np.zeros((len(self.streams), len(self.streams[0]), ticks))
+        parts = []
+        while ticks > 0:
+            if self.cursor == self.buffer.shape[2]:
+                draws = max(self.block, ticks)
+                self.buffer = self.sigma * np.array([[g.standard_normal(draws) for g in row] for row in self.streams])
+                self.cursor = 0
+            part = self.buffer[:, :, self.cursor : self.cursor + ticks]
+            self.cursor += part.shape[2]
+            ticks -= part.shape[2]
+            parts.append(part)
+        return np.ascontiguousarray(np.concatenate(parts, axis=2))
+
+
+def simulate(
+    scenario: Scenario,
+    seeds: Sequence[int] | None = None,
+    record: bool = False,
+    progress: ProgressCallback | None = None,
+    threads: int | None = None,
+) -> BatchResult:
+    """Run the scenario once per seed.
+
+    Parameters
+    ----------
+    scenario : validated scenario
+    seeds : run seeds (sensor noise); default ``[scenario.run.seed]``
+    record : keep the physics-rate trajectory (single run only)
+    progress : optional callback, about once per simulated second
+    threads : how many cores to spread the runs over (default: all numba may use)
+    """
+    seeds = [scenario.run.seed] if seeds is None else list(seeds)
+    if record and len(seeds) != 1:
+        raise ValueError("record=True needs exactly one seed")
+    runs, n = len(seeds), scenario.fleet.agent_count
+    params = build.law_params(scenario)
+    field = build.source_field(scenario)
+    obstacles = build.obstacles(scenario)
+    index, slot_valid = build.scenario_graph(scenario).neighbour_table()
+    offsets = build.formation_offsets(scenario)
+    dt = scenario.run.dt_s
+    substeps = round(scenario.run.control_period_s / dt)
+    total_steps = int(round(scenario.run.duration_s / dt))
+    state = FleetState(runs, build.start_positions(scenario))
+    metrics = MetricsAccumulator(runs, n, obstacles.names, offsets, scenario.run.capture_radius_m, scenario.run.stop_at_capture)
+    noise = _SensorNoise(seeds, n, scenario.source.sensor_noise)
+    shape = (total_steps + 1, n, 2) if record else (0, n, 2)
+    rec_pos, rec_vel, rec_scale = np.zeros(shape), np.zeros(shape), np.ones(shape[0])
+    if record:
+        rec_pos[0] = state.pos[0]
+    centre0, obstacles0 = field.centre(0.0), obstacles.centres(0.0)
+    for r in range(runs):
+        observe_sample(metrics.state, r, 0.0, state.pos[r], state.vel[r], centre0[0], centre0[1], obstacles0, obstacles.radii_m, 1.0)
+    ticks_per_chunk = max(1, round(1.0 / scenario.run.control_period_s))
+    previous_threads = numba.get_num_threads()
+    numba.set_num_threads(min(threads or previous_threads, runs, numba.config.NUMBA_NUM_THREADS))
+    step = 0
+    while step < total_steps and not metrics.all_done:
+        _run_chunk(
+            step, ticks_per_chunk, substeps, dt, total_steps, field.params, obstacles.params, params,
+            build.sensing_range_m(scenario), scenario.source.range_beacon, scenario.fleet.limits.speed_max_m_s,
+            index, slot_valid, offsets, state.pos, state.vel, state.filtered, state.estimate, state.error,
+            state.scale, state.target, noise.take(ticks_per_chunk), metrics.state,
+            rec_pos, rec_vel, rec_scale,
+        )
+        step = min(step + ticks_per_chunk * substeps, total_steps)
+        if progress is not None:
+            progress(step * dt, int(metrics.state.active.sum()))
+    numba.set_num_threads(previous_threads)
+    figures = [metrics.figures(r) for r in range(runs)]
+    trajectory = None
+    if record:
+        last = int(round(figures[0].duration_s / dt))
+        t_s = np.arange(last + 1) * dt
+        trajectory = Trajectory(
+            t_s, rec_pos[: last + 1], rec_vel[: last + 1], rec_scale[: last + 1],
+            np.array([field.centre(t) for t in t_s]), np.array([obstacles.centres(t) for t in t_s]).reshape(len(t_s), -1, 2),
+        )
+    return BatchResult(seeds, figures, trajectory)

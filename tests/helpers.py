@@ -1,0 +1,21 @@
+"""Domain helpers shared by the tests."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+SCENARIOS = REPO / "scenarios"
+
+
+def scenario_text(name: str = "static_mapf") -> str:
+    return (SCENARIOS / f"{name}.yaml").read_text()
+
+
+def assert_vec_close(actual: np.ndarray, expected: np.ndarray, atol: float) -> None:
+    actual, expected = np.asarray(actual, dtype=float), np.asarray(expected, dtype=float)
+    err = float(np.max(np.abs(actual - expected))) if actual.size else 0.0
+    assert actual.shape == expected.shape, f"shape {actual.shape} != {expected.shape}"
+    assert err <= atol, f"max |difference| {err:.3g} > {atol:.3g}:\nactual   {actual}\nexpected {expected}"
