@@ -1,0 +1,122 @@
+"""What every endpoint shares: the received-state record, lock and condition, drop counters,
+the ``on_update`` hook and an idempotent close. See :mod:`mass_fleet.comms.endpoints` for the
+threading model.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Self
+
+from mass_fleet.comms.errors import BusClosedError
+from mass_fleet.comms.keys import FleetKeys
+from mass_fleet.comms.messages import AgentState
+from mass_fleet.comms.transport import Handle, Transport
+
+_log = logging.getLogger(__name__)
+
+Clock = Callable[[], float]
+"""A monotonic clock in seconds (``time.monotonic`` unless a test injects another)."""
+
+OnUpdate = Callable[[], None]
+"""Called from any thread after each accepted sample or liveliness change."""
+
+
+@dataclass(frozen=True, slots=True)
+class Received:
+    """A neighbour's newest state with the local monotonic time it arrived."""
+
+    state: AgentState
+    received_at_s: float
+    """Receiver's clock (monotonic) when the sample was accepted; not comparable across hosts."""
+
+    def age_s(self, now_s: float) -> float:
+        """Seconds since arrival on the receiver's clock."""
+        return now_s - self.received_at_s
+
+
+def newer(candidate: AgentState, current: Received | None) -> bool:
+    return current is None or (candidate.tick, candidate.seq) > (current.state.tick, current.state.seq)
+
+
+class _Endpoint:
+    """Shared plumbing: lock + condition, counters, handles, on_update, idempotent close."""
+
+    def __init__(self, transport: Transport, fleet: str, clock: Clock, on_update: OnUpdate | None) -> None:
+        self._transport = transport
+        self.keys = FleetKeys(fleet)
+        self._clock = clock
+        self._on_update = on_update
+        self._cond = threading.Condition(threading.RLock())
+        self._counters: Counter[str] = Counter()
+        self._handles: list[Handle] = []
+        self._closed = False
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """A copy of the receive counters (``accepted`` and one key per drop reason)."""
+        with self._cond:
+            return dict(self._counters)
+
+    @property
+    def closed(self) -> bool:
+        """True once :meth:`close` has run."""
+        return self._closed
+
+    def _count(self, reason: str) -> None:
+        """Count a dropped sample and wake waiters (a predicate may watch the counters)."""
+        with self._cond:
+            self._counters[reason] += 1
+            self._cond.notify_all()
+
+    def _changed(self) -> None:
+        """Wake waiters, then the hook (outside the lock, so it may call back into us)."""
+        with self._cond:
+            self._cond.notify_all()
+        if self._on_update is not None:
+            try:
+                self._on_update()
+            except Exception:
+                self._count("on_update_error")
+                _log.exception("on_update hook raised; ignored")
+
+    def _keep(self, handle: Handle) -> None:
+        with self._cond:
+            if self._closed:
+                handle.close()
+                raise BusClosedError("endpoint is closed")
+            self._handles.append(handle)
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise BusClosedError("endpoint is closed")
+
+    def _wait(self, ready: Callable[[], bool], timeout_s: float) -> bool:
+        with self._cond:
+            self._cond.wait_for(lambda: self._closed or ready(), timeout=max(0.0, timeout_s))
+            return not self._closed and ready()
+
+    def close(self) -> None:
+        """Undeclare every subscription and token; idempotent, never raises."""
+        with self._cond:
+            if self._closed:
+                return
+            self._closed = True
+            handles, self._handles = self._handles, []
+            self._cond.notify_all()
+        # Undeclare outside the lock: a transport may wait for an in-flight callback that needs it.
+        for handle in reversed(handles):
+            try:
+                handle.close()
+            except Exception:
+                _log.warning("undeclare failed during close", exc_info=True)
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()

@@ -1,0 +1,306 @@
+"""Role-specific endpoints on top of a raw :class:`~mass_fleet.comms.transport.Transport`.
+
+Threading model: transports call back from their own threads (Zenoh's, or the publisher's thread
+for the in-memory hub). Each endpoint guards its tables with one ``threading.Condition`` over an
+``RLock``; callbacks decode outside the lock, update under it, ``notify_all`` and then call the
+optional ``on_update`` hook *outside* the lock. ``on_update`` must be cheap and thread-safe, e.g.
+``lambda: loop.call_soon_threadsafe(event.set)``; it must never touch asyncio objects directly.
+
+Receivers never raise on bad input: every dropped sample increments ``counters[reason]``, where
+reason is a :class:`~mass_fleet.comms.errors.WireError` reason or one of ``id_mismatch``,
+``not_neighbour``, ``stale`` (older than, or equal to, the newest kept), ``on_update_error``.
+Accepted samples are counted under ``accepted``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+from functools import partial
+
+from mass_fleet.comms import wire
+from mass_fleet.comms.endpoint_base import Clock, OnUpdate, Received, _Endpoint, newer
+from mass_fleet.comms.errors import BusUsageError, WireError
+from mass_fleet.comms.keys import validate_agent_id
+from mass_fleet.comms.messages import AgentState, AgentStatus, ClockTick, WorldTruth
+from mass_fleet.comms.transport import Transport
+
+__all__ = ["AgentEndpoint", "Clock", "OnUpdate", "Received", "SupervisorEndpoint", "WorldEndpoint"]
+
+class AgentEndpoint(_Endpoint):
+    """Agent ``agent_id``'s view of the bus: publishes its state, keeps its neighbours' newest.
+
+    Subscribes one key per neighbour (never a wildcard), plus ``leader_id``'s state if given (for
+    the shrink scale), plus world truth and the clock tick. Declares ``agent/<id>/alive``.
+    """
+
+    def __init__(
+        self,
+        transport: Transport,
+        fleet: str,
+        agent_id: int,
+        neighbours: Iterable[int],
+        *,
+        leader_id: int | None = None,
+        clock: Clock = time.monotonic,
+        on_update: OnUpdate | None = None,
+    ) -> None:
+        super().__init__(transport, fleet, clock, on_update)
+        self.agent_id = validate_agent_id(agent_id)
+        self.neighbours = frozenset(validate_agent_id(j) for j in neighbours)
+        if self.agent_id in self.neighbours:
+            raise BusUsageError(f"agent {agent_id} lists itself as a neighbour")
+        self.leader_id = None if leader_id is None else validate_agent_id(leader_id)
+        self._sources = self.neighbours | ({self.leader_id} if self.leader_id is not None else set())
+        self._sources -= {self.agent_id}
+        self._states: dict[int, Received] = {}
+        self._alive: set[int] = set()
+        self._truth: WorldTruth | None = None
+        self._tick: ClockTick | None = None
+        try:
+            for j in sorted(self._sources):
+                self._keep(transport.subscribe(self.keys.state(j), partial(self._on_state, j)))
+            for j in sorted(self.neighbours):
+                self._keep(transport.subscribe_liveliness(self.keys.alive(j), partial(self._on_alive, j)))
+            self._keep(transport.subscribe(self.keys.truth, self._on_truth))
+            self._keep(transport.subscribe(self.keys.tick, self._on_tick))
+            self._keep(transport.declare_token(self.keys.alive(self.agent_id)))
+        except BaseException:
+            self.close()
+            raise
+
+    # ------------------------------------------------------------ publishing
+
+    def publish_state(self, state: AgentState) -> None:
+        """Broadcast this agent's state of the current tick on ``agent/<id>/state``."""
+        if state.agent_id != self.agent_id:
+            raise BusUsageError(f"agent {self.agent_id} cannot publish a state of agent {state.agent_id}")
+        self._check_open()
+        self._transport.put(self.keys.state(self.agent_id), wire.encode_state(state))
+
+    def publish_status(self, phase: int, text: str = "") -> None:
+        """Publish a low-rate status (phase code and short text) on ``agent/<id>/status``."""
+        self._check_open()
+        status = AgentStatus(agent_id=self.agent_id, phase=phase, text=text)
+        self._transport.put(self.keys.status(self.agent_id), wire.encode_status(status))
+
+    # ------------------------------------------------------------ reading
+
+    def snapshot(self) -> dict[int, Received]:
+        """Newest accepted state of each neighbour heard from (a copy; the leader only if a neighbour)."""
+        with self._cond:
+            return {j: r for j, r in self._states.items() if j in self.neighbours}
+
+    def leader(self) -> Received | None:
+        """Newest state of ``leader_id`` (subscribed even when it is not a neighbour)."""
+        with self._cond:
+            return None if self.leader_id is None else self._states.get(self.leader_id)
+
+    def alive_neighbours(self) -> set[int]:
+        """Neighbours whose liveliness token is currently declared."""
+        with self._cond:
+            return set(self._alive)
+
+    def latest_truth(self) -> WorldTruth | None:
+        """Newest world truth (by ``t_s``)."""
+        with self._cond:
+            return self._truth
+
+    def latest_tick(self) -> ClockTick | None:
+        """Newest clock tick (by ``tick``)."""
+        with self._cond:
+            return self._tick
+
+    # ------------------------------------------------------------ waiting
+
+    def wait(self, predicate: Callable[[dict[int, Received]], bool], timeout_s: float) -> bool:
+        """Block until ``predicate(snapshot)`` holds (True) or ``timeout_s`` passes (False).
+
+        The predicate runs under the endpoint's lock each time something changes: keep it quick.
+        It may call this endpoint's getters (the lock is re-entrant). Returns False once closed.
+        """
+        return self._wait(lambda: predicate(self.snapshot()), timeout_s)
+
+    def wait_tick(self, min_tick: int, timeout_s: float) -> ClockTick | None:
+        """Block until a clock tick ``>= min_tick`` has arrived; return it, or None on timeout."""
+        ok = self._wait(lambda: self._tick is not None and self._tick.tick >= min_tick, timeout_s)
+        return self.latest_tick() if ok else None
+
+    def wait_neighbours_at(self, tick: int, timeout_s: float) -> frozenset[int]:
+        """Lockstep barrier: wait until every *live* neighbour's newest state has ``tick >= tick``.
+
+        Returns the neighbours still without a tick-``tick`` state (dead ones included); empty
+        means all present. A neighbour whose token disappears stops being waited for at once.
+        """
+
+        def missing() -> frozenset[int]:
+            return frozenset(
+                j for j in self.neighbours if (r := self._states.get(j)) is None or r.state.tick < tick
+            )
+
+        self._wait(lambda: not (missing() & self._alive), timeout_s)
+        with self._cond:
+            return missing()
+
+    # ------------------------------------------------------------ callbacks (transport threads)
+
+    def _on_state(self, key_id: int, _key: str, payload: bytes) -> None:
+        try:
+            state = wire.decode_state(payload)
+        except WireError as exc:
+            self._count(exc.reason)
+            return
+        if state.agent_id != key_id:
+            self._count("id_mismatch")
+            return
+        if key_id not in self._sources:
+            self._count("not_neighbour")
+            return
+        with self._cond:
+            if not newer(state, self._states.get(key_id)):
+                self._count("stale")
+                return
+            self._states[key_id] = Received(state, self._clock())
+            self._counters["accepted"] += 1
+        self._changed()
+
+    def _on_alive(self, key_id: int, _key: str, alive: bool) -> None:
+        with self._cond:
+            if alive:
+                self._alive.add(key_id)
+            else:
+                self._alive.discard(key_id)
+                # A restarted agent starts its seq again at 0: forget the old process's data.
+                self._states.pop(key_id, None)
+        self._changed()
+
+    def _on_truth(self, _key: str, payload: bytes) -> None:
+        try:
+            truth = wire.decode_truth(payload)
+        except WireError as exc:
+            self._count(exc.reason)
+            return
+        with self._cond:
+            if self._truth is not None and truth.t_s <= self._truth.t_s:
+                self._count("stale")
+                return
+            self._truth = truth
+            self._counters["accepted"] += 1
+        self._changed()
+
+    def _on_tick(self, _key: str, payload: bytes) -> None:
+        try:
+            tick = wire.decode_tick(payload)
+        except WireError as exc:
+            self._count(exc.reason)
+            return
+        with self._cond:
+            if self._tick is not None and (tick.tick, tick.released) <= (self._tick.tick, self._tick.released):
+                self._count("stale")
+                return
+            self._tick = tick
+            self._counters["accepted"] += 1
+        self._changed()
+
+
+class WorldEndpoint(_Endpoint):
+    """The world and lockstep conductor: publishes truth and clock ticks (receives nothing)."""
+
+    def __init__(self, transport: Transport, fleet: str) -> None:
+        super().__init__(transport, fleet, time.monotonic, None)
+
+    def publish_truth(self, truth: WorldTruth) -> None:
+        """Publish the world truth at ``truth.t_s`` on ``world/truth``."""
+        self._check_open()
+        self._transport.put(self.keys.truth, wire.encode_truth(truth))
+
+    def publish_tick(self, tick: ClockTick) -> None:
+        """Publish lockstep tick ``tick.tick`` on ``clock/tick``."""
+        self._check_open()
+        self._transport.put(self.keys.tick, wire.encode_tick(tick))
+
+
+class SupervisorEndpoint(_Endpoint):
+    """Watches every agent of one fleet (wildcards) for live progress: states, statuses, liveliness."""
+
+    def __init__(
+        self,
+        transport: Transport,
+        fleet: str,
+        *,
+        clock: Clock = time.monotonic,
+        on_update: OnUpdate | None = None,
+    ) -> None:
+        super().__init__(transport, fleet, clock, on_update)
+        self._states: dict[int, Received] = {}
+        self._statuses: dict[int, AgentStatus] = {}
+        self._alive: set[int] = set()
+        try:
+            self._keep(transport.subscribe(self.keys.all_states, self._on_state))
+            self._keep(transport.subscribe(self.keys.all_statuses, self._on_status))
+            self._keep(transport.subscribe_liveliness(self.keys.all_alive, self._on_alive))
+        except BaseException:
+            self.close()
+            raise
+
+    def snapshot(self) -> dict[int, Received]:
+        """Newest state of every agent heard from."""
+        with self._cond:
+            return dict(self._states)
+
+    def statuses(self) -> dict[int, AgentStatus]:
+        """Last status of every agent heard from."""
+        with self._cond:
+            return dict(self._statuses)
+
+    def alive_agents(self) -> set[int]:
+        """Agents whose liveliness token is currently declared."""
+        with self._cond:
+            return set(self._alive)
+
+    def wait(self, predicate: Callable[[SupervisorEndpoint], bool], timeout_s: float) -> bool:
+        """Block until ``predicate(self)`` holds or ``timeout_s`` passes; see AgentEndpoint.wait."""
+        return self._wait(lambda: predicate(self), timeout_s)
+
+    def _on_state(self, key: str, payload: bytes) -> None:
+        key_id = self.keys.agent_id_of(key, "state")
+        try:
+            state = wire.decode_state(payload)
+        except WireError as exc:
+            self._count(exc.reason)
+            return
+        if key_id is None or state.agent_id != key_id:
+            self._count("id_mismatch")
+            return
+        with self._cond:
+            if not newer(state, self._states.get(key_id)):
+                self._count("stale")
+                return
+            self._states[key_id] = Received(state, self._clock())
+            self._counters["accepted"] += 1
+        self._changed()
+
+    def _on_status(self, key: str, payload: bytes) -> None:
+        key_id = self.keys.agent_id_of(key, "status")
+        try:
+            status = wire.decode_status(payload)
+        except WireError as exc:
+            self._count(exc.reason)
+            return
+        if key_id is None or status.agent_id != key_id:
+            self._count("id_mismatch")
+            return
+        with self._cond:
+            self._statuses[key_id] = status
+            self._counters["accepted"] += 1
+        self._changed()
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        key_id = self.keys.agent_id_of(key, "alive")
+        if key_id is None:
+            self._count("id_mismatch")
+            return
+        with self._cond:
+            # A dead agent's last state is kept: the supervisor shows where it stopped.
+            (self._alive.add if alive else self._alive.discard)(key_id)
+        self._changed()

@@ -1,0 +1,121 @@
+"""The Zenoh adapter: the raw :class:`~mass_fleet.comms.transport.Transport` over a zenoh session.
+
+One :class:`ZenohBus` per process (one session); endpoints from it declare their own subscribers
+and tokens. zenoh-python runs our callbacks on its own threads (by default a Python thread per
+callback subscriber, fed by Zenoh's network threads), never on an asyncio loop.
+
+Publishers are declared once per key and cached. Lockstep-critical keys (agent state, clock
+tick, world truth) are published ``express`` (no batching delay) with congestion control
+``BLOCK`` (reliable on a healthy loopback link: a dropped tick-k state would stall a neighbour
+until its loss timeout); status uses ``DROP``, as it is only for display.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+
+import zenoh
+
+from mass_fleet.comms.bus import Bus
+from mass_fleet.comms.errors import BusClosedError, BusConnectError
+from mass_fleet.comms.transport import CallbackHandle, Handle, LivelinessCallback, SampleCallback
+from mass_fleet.comms.zenoh_config import ZenohEndpoint
+
+_log = logging.getLogger(__name__)
+
+
+class ZenohBus(Bus):
+    """A :class:`Bus` over one ``zenoh.Session``."""
+
+    def __init__(self, session: zenoh.Session, *, owns_session: bool = True) -> None:
+        self.session = session
+        self._owns_session = owns_session
+        self._lock = threading.Lock()
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._closed = False
+
+    @classmethod
+    def open(cls, endpoint: ZenohEndpoint) -> ZenohBus:
+        """Open a session for ``endpoint``; raises :class:`BusConnectError` if nothing answers."""
+        try:
+            session = zenoh.open(endpoint.to_config())
+        except zenoh.ZError as exc:
+            raise BusConnectError(f"cannot open zenoh session ({endpoint}): {exc}") from exc
+        return cls(session)
+
+    def put(self, key: str, payload: bytes) -> None:
+        publisher = self._publisher(key)
+        try:
+            publisher.put(payload)
+        except zenoh.ZError as exc:
+            if self._closed:
+                raise BusClosedError("zenoh bus is closed") from exc
+            raise
+
+    def subscribe(self, key_expr: str, callback: SampleCallback) -> Handle:
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                if sample.kind == zenoh.SampleKind.PUT:
+                    callback(str(sample.key_expr), sample.payload.to_bytes())
+            except Exception:
+                _log.exception("subscriber callback for %s raised; ignored", key_expr)
+
+        with self._lock:
+            self._check_open()
+            subscriber = self.session.declare_subscriber(key_expr, on_sample)
+        return CallbackHandle(subscriber.undeclare)
+
+    def declare_token(self, key: str) -> Handle:
+        with self._lock:
+            self._check_open()
+            token = self.session.liveliness().declare_token(key)
+        return CallbackHandle(token.undeclare)
+
+    def subscribe_liveliness(self, key_expr: str, callback: LivelinessCallback) -> Handle:
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+            except Exception:
+                _log.exception("liveliness callback for %s raised; ignored", key_expr)
+
+        with self._lock:
+            self._check_open()
+            subscriber = self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
+        return CallbackHandle(subscriber.undeclare)
+
+    def close(self) -> None:
+        """Undeclare publishers and close the session (if owned); idempotent, never raises."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            publishers, self._publishers = list(self._publishers.values()), {}
+        for publisher in publishers:
+            try:
+                publisher.undeclare()  # type: ignore[no-untyped-call]
+            except Exception:
+                _log.debug("publisher undeclare failed during close", exc_info=True)
+        if self._owns_session:
+            try:
+                self.session.close()  # type: ignore[no-untyped-call]
+            except Exception:
+                _log.warning("zenoh session close failed", exc_info=True)
+
+    def _publisher(self, key: str) -> zenoh.Publisher:
+        with self._lock:
+            self._check_open()
+            publisher = self._publishers.get(key)
+            if publisher is None:
+                critical = not key.endswith("/status")
+                publisher = self.session.declare_publisher(
+                    key,
+                    congestion_control=zenoh.CongestionControl.BLOCK if critical else zenoh.CongestionControl.DROP,
+                    express=critical,
+                )
+                self._publishers[key] = publisher
+            return publisher
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise BusClosedError("zenoh bus is closed")

@@ -1,0 +1,91 @@
+"""Every zenoh config we build: multicast off, explicit loopback endpoints, gossip as documented."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from mass_fleet.comms import BusConnectError, EndpointError
+from mass_fleet.comms.zenoh_config import ZenohEndpoint, free_tcp_endpoint, router_config
+
+
+def _get(config: object, key: str) -> object:
+    return json.loads(config.get_json(key))  # type: ignore[attr-defined]
+
+
+def test_that_a_client_config_has_multicast_and_gossip_off_and_no_listener() -> None:
+    # given a client of a router on loopback
+    config = ZenohEndpoint(mode="client", connect=("tcp/127.0.0.1:7447",)).to_config()
+    # when / then
+    assert _get(config, "mode") == "client"
+    assert _get(config, "connect/endpoints") == ["tcp/127.0.0.1:7447"]
+    assert _get(config, "listen/endpoints") == []
+    assert _get(config, "scouting/multicast/enabled") is False
+    assert _get(config, "scouting/gossip/enabled") is False
+
+
+def test_that_a_router_config_listens_only_where_told_and_never_autoconnects() -> None:
+    # given a router on a loopback port
+    config = router_config(["tcp/127.0.0.1:7450"])
+    # when / then its listen list replaces Zenoh's default tcp/[::]:7447
+    assert _get(config, "mode") == "router"
+    assert _get(config, "listen/endpoints") == ["tcp/127.0.0.1:7450"]
+    assert _get(config, "scouting/multicast/enabled") is False
+    assert _get(config, "scouting/gossip/autoconnect") == {"router": [], "peer": []}
+
+
+def test_that_a_peer_gossips_only_when_asked() -> None:
+    # given two peers, one with gossip
+    plain = ZenohEndpoint(mode="peer", listen=("tcp/127.0.0.1:0",)).to_config()
+    mesh = ZenohEndpoint(mode="peer", listen=("tcp/127.0.0.1:0",), connect=("tcp/127.0.0.1:7447",), gossip=True)
+    # when / then
+    assert _get(plain, "scouting/gossip/enabled") is False
+    assert _get(mesh.to_config(), "scouting/gossip/enabled") is True
+    assert _get(mesh.to_config(), "scouting/multicast/enabled") is False
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"mode": "client", "connect": ("tcp/192.168.1.2:7447",)}, "is not on loopback"),
+        ({"mode": "client", "connect": ("tcp/0.0.0.0:7447",)}, "is not on loopback"),
+        ({"mode": "router", "listen": ("tcp/[::]:7447",)}, "is not on loopback"),
+        ({"mode": "client"}, "needs at least one connect endpoint"),
+        ({"mode": "client", "connect": ("tcp/127.0.0.1:1",), "listen": ("tcp/127.0.0.1:0",)}, "does not listen"),
+        ({"mode": "router"}, "needs at least one listen endpoint"),
+        ({"mode": "client", "connect": ("127.0.0.1:7447",)}, "must look like tcp/127.0.0.1:7447"),
+        ({"mode": "client", "connect": ("tcp/127.0.0.1:99999",)}, "port must be at most 65535"),
+        ({"mode": "client", "connect": ("tcp/127.0.0.1:1",), "gossip": True}, "only applies to mode='peer'"),
+        ({"mode": "broker", "connect": ("tcp/127.0.0.1:1",)}, "must be client, peer or router"),
+    ],
+)
+def test_that_endpoints_breaking_the_network_rules_are_rejected(kwargs: dict[str, object], message: str) -> None:
+    # given / when / then
+    with pytest.raises(EndpointError, match=message):
+        ZenohEndpoint(**kwargs)  # type: ignore[arg-type]
+
+
+def test_that_a_non_loopback_endpoint_is_accepted_only_when_allowed() -> None:
+    # given an airframe-style address with loopback_only off / when built / then it is kept
+    endpoint = ZenohEndpoint(mode="client", connect=("tcp/10.0.0.5:7447",), loopback_only=False)
+    assert _get(endpoint.to_config(), "connect/endpoints") == ["tcp/10.0.0.5:7447"]
+
+
+def test_that_a_free_endpoint_is_on_loopback_with_a_real_port() -> None:
+    # given / when
+    endpoint = free_tcp_endpoint()
+    # then
+    assert endpoint.startswith("tcp/127.0.0.1:")
+    assert 1024 <= int(endpoint.rsplit(":", 1)[1]) <= 65535
+
+
+@pytest.mark.zenoh
+def test_that_opening_a_client_with_no_router_fails_with_a_connect_error() -> None:
+    # given a loopback port nobody listens on
+    from mass_fleet.comms import ZenohBus
+
+    endpoint = free_tcp_endpoint()
+    # when / then opening fails fast with our error type
+    with pytest.raises(BusConnectError, match="cannot open zenoh session"):
+        ZenohBus.open(ZenohEndpoint(mode="client", connect=(endpoint,)))
