@@ -52,6 +52,11 @@ class ClockTick:
     t_s: float
     released: bool
     """True once the fleet has been released (t = 0 has passed)."""
+    vehicle_time_s: float = 0.0
+    """The vehicles' own clock (``time_boot_ms`` / 1000) at this tick, so a companion can match
+    its telemetry to the tick."""
+    finished: bool = False
+    """The run is over: companions hold, land and disarm."""
 
 
 class Gaussian(NamedTuple):

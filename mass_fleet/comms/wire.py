@@ -14,7 +14,8 @@ Bodies (``struct`` formats, after the header):
 
 - ``AGENT_STATE`` (88 bytes) ``<HIq9dBB``: agent_id u16, seq u32, tick i64, t_s, pos x/y,
   vel x/y, psi, consensus_error x/y, scale (f64 each), phase u8, flags u8.
-- ``CLOCK_TICK`` (17 bytes) ``<qdB``: tick i64, t_s f64, released u8 (0 or 1).
+- ``CLOCK_TICK`` (26 bytes after the header) ``<qdBdB``: tick i64, t_s f64, released u8 (0 or 1), vehicle_time_s
+  f64, finished u8 (0 or 1).
 - ``WORLD_TRUTH`` (26 + 24·(n_g + n_o) bytes) ``<dddBB`` then n_g × ``<ddd`` gaussians
   (amplitude, sigma_x_m, sigma_y_m) then n_o × ``<ddd`` obstacles (x, y, radius_m).
 - ``AGENT_STATUS`` (5 + n bytes) ``<HBH``: agent_id u16, phase u8, text length u16, then n bytes
@@ -61,7 +62,7 @@ class MessageType(IntEnum):
 
 _HEADER = struct.Struct("<2sBB")
 _STATE = struct.Struct("<HIq9dBB")
-_TICK = struct.Struct("<qdB")
+_TICK = struct.Struct("<qdBdB")
 _TRUTH = struct.Struct("<dddBB")
 _TRIPLE = struct.Struct("<ddd")
 _STATUS = struct.Struct("<HBH")
@@ -113,7 +114,10 @@ def encode_tick(tick: ClockTick) -> bytes:
     """Encode a :class:`ClockTick` into 21 bytes."""
     t_s = _num(tick.t_s, "t_s")
     _check_finite_out((t_s,), ("t_s",))
-    return _header(MessageType.CLOCK_TICK) + _TICK.pack(_int_in(tick.tick, _I64, "tick"), t_s, 1 if tick.released else 0)
+    vehicle_time_s = _num(tick.vehicle_time_s, "vehicle_time_s")
+    return _header(MessageType.CLOCK_TICK) + _TICK.pack(
+        _int_in(tick.tick, _I64, "tick"), t_s, 1 if tick.released else 0, vehicle_time_s, 1 if tick.finished else 0
+    )
 
 
 def encode_truth(truth: WorldTruth) -> bytes:
@@ -227,11 +231,12 @@ def _decode_state_body(buf: bytes) -> AgentState:
 
 def _decode_tick_body(buf: bytes) -> ClockTick:
     _expect_length(buf, _HEADER.size + _TICK.size, "ClockTick")
-    tick, t_s, released = _TICK.unpack_from(buf, _HEADER.size)
-    _check_finite_in((t_s,), ("t_s",), "ClockTick")
-    if released not in (0, 1):
-        raise WireError("bad_value", f"ClockTick.released is {released} (expected 0 or 1)")
-    return ClockTick(tick=tick, t_s=t_s, released=bool(released))
+    tick, t_s, released, vehicle_time_s, finished = _TICK.unpack_from(buf, _HEADER.size)
+    _check_finite_in((t_s, vehicle_time_s), ("t_s", "vehicle_time_s"), "ClockTick")
+    for name, flag in (("released", released), ("finished", finished)):
+        if flag not in (0, 1):
+            raise WireError("bad_value", f"ClockTick.{name} is {flag} (expected 0 or 1)")
+    return ClockTick(tick=tick, t_s=t_s, released=bool(released), vehicle_time_s=vehicle_time_s, finished=bool(finished))
 
 
 def _decode_truth_body(buf: bytes) -> WorldTruth:

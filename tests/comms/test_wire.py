@@ -41,8 +41,8 @@ STATE_HEX = "".join([
     "9a9999999999d93f",         # scale 0.4
     "05", "01",                 # phase 5, flags 1
 ])
-TICK = ClockTick(tick=5, t_s=0.1, released=True)
-TICK_HEX = "4d460102" "0500000000000000" "9a9999999999b93f" "01"
+TICK = ClockTick(tick=5, t_s=0.1, released=True, vehicle_time_s=12.5, finished=True)
+TICK_HEX = "4d460102" "0500000000000000" "9a9999999999b93f" "01" "0000000000002940" "01"
 TRUTH = WorldTruth(t_s=1.5, source_m=(3.0, -4.0), gaussians=(Gaussian(1.0, 2.0, 3.0),), obstacles=(Disc(5.0, 6.0, 0.5),))
 TRUTH_HEX = "".join([
     "4d460103",
@@ -108,8 +108,10 @@ def _status_with_length(n: int, text: bytes) -> bytes:
         (bytes.fromhex(STATE_HEX) + b"\0", wire.decode, "wrong_length", "AgentState is 93 bytes (expected 92)"),
         (_state_with(4 + 14 + 8 * 5, float("nan")), wire.decode, "non_finite", "AgentState.psi is nan (must be finite)"),
         (_state_with(4 + 14 + 8, float("inf")), wire.decode, "non_finite", "AgentState.pos_m[0] is inf (must be finite)"),
-        (bytes.fromhex(TICK_HEX)[:-1] + b"\x02", wire.decode, "bad_value", "ClockTick.released is 2 (expected 0 or 1)"),
-        (bytes.fromhex(TICK_HEX) + b"\0", wire.decode, "wrong_length", "ClockTick is 22 bytes (expected 21)"),
+        (bytes.fromhex(TICK_HEX)[:-1] + b"\x02", wire.decode, "bad_value", "ClockTick.finished is 2 (expected 0 or 1)"),
+        (bytes.fromhex(TICK_HEX)[:20] + b"\x02" + bytes.fromhex(TICK_HEX)[21:], wire.decode, "bad_value",
+         "ClockTick.released is 2 (expected 0 or 1)"),
+        (bytes.fromhex(TICK_HEX) + b"\0", wire.decode, "wrong_length", "ClockTick is 31 bytes (expected 30)"),
         (b"MF\x01\x03" + b"\0" * 10, wire.decode, "wrong_length", "WorldTruth is 14 bytes (expected at least 30)"),
         (
             b"MF\x01\x03" + struct.pack("<dddBB", 0, 0, 0, 9, 0),
