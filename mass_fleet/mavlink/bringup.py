@@ -1,0 +1,582 @@
+"""Offboard bring-up and shutdown of one vehicle as explicit phase machines.
+
+PX4:       CONNECT -> CONFIGURE -> STREAM -> OFFBOARD -> ARM -> CLIMB -> GOTO -> READY
+ArduPilot: CONNECT -> CONFIGURE -> OFFBOARD (GUIDED) -> ARM -> TAKEOFF -> GOTO -> READY
+Shutdown:  HOLD -> LAND -> DISARMED
+
+Each phase has its own timeout and fails with :class:`PhaseFailed` naming it. The machines are
+driven by ``step(now)``, called by an event loop at its own rate (a lockstep conductor passes sim
+time); every call polls the client and, while the machine streams, sends exactly one setpoint
+(``StepResult.sent_setpoint``). PX4 rule: once setpoints flow they never stop while the vehicle
+may be in OFFBOARD; in READY the machine keeps sending zero-velocity setpoints until the caller
+takes over. ``bring_up`` / ``shut_down`` are blocking realtime wrappers.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from mass_fleet.mavlink.autopilots import AutopilotQuirks, ModeKind
+from mass_fleet.mavlink.errors import LinkTimeout, MavlinkError, PhaseFailed, VehicleLost
+from mass_fleet.mavlink.messages import CommandSpec, set_message_interval
+from mass_fleet.mavlink.vehicle import Clock, LocalPosition, PendingCommand, PendingParam, VehicleClient
+
+log = logging.getLogger(__name__)
+LOCAL_POSITION_NED_ID = 32
+TEMP_REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+
+
+class Phase(enum.Enum):
+    CONNECT = "connect"
+    CONFIGURE = "configure"
+    STREAM = "stream"
+    OFFBOARD = "offboard"
+    ARM = "arm"
+    TAKEOFF = "takeoff"
+    CLIMB = "climb"
+    GOTO = "goto"
+    READY = "ready"
+    HOLD = "hold"
+    LAND = "land"
+    DISARMED = "disarmed"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True)
+class Target:
+    """Where READY is: altitude above the take-off point, and (north, east) in the vehicle's LOCAL_NED."""
+
+    altitude_m: float
+    north_m: float = 0.0
+    east_m: float = 0.0
+    yaw_rad: float | None = None
+    """Heading to hold (rad, 0 = north), None = leave the heading alone."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.altitude_m) and self.altitude_m > 0):
+            raise ValueError(f"altitude_m must be > 0, got {self.altitude_m}")
+
+
+@dataclass(frozen=True)
+class BringUpConfig:
+    """Rates, limits, controller gains and one timeout per phase (seconds)."""
+
+    position_rate_hz: float | None = 30.0
+    """LOCAL_POSITION_NED rate asked with SET_MESSAGE_INTERVAL (e.g. the control rate); None = leave."""
+    extra_intervals_hz: tuple[tuple[int, float], ...] = ()
+    """More (message id, rate Hz) to set in CONFIGURE; rate -1 turns a stream off."""
+    xy_vel_max_m_s: float | None = None
+    """Optional speed cap via PARAM_SET (PX4 MPC_XY_VEL_MAX, ArduPilot WPNAV_SPEED)."""
+    acc_hor_max_m_s2: float | None = None
+    """Optional accel cap via PARAM_SET (PX4 MPC_ACC_HOR_MAX, ArduPilot WPNAV_ACCEL)."""
+    stream_s: float = 1.0
+    """PX4: stream zero-velocity setpoints this long before asking for OFFBOARD ..."""
+    min_stream_rate_hz: float = 10.0
+    """... at no less than this rate (counted setpoints / elapsed time)."""
+    climb_speed_m_s: float = 1.0
+    goto_speed_m_s: float = 2.0
+    kp_xy_per_s: float = 1.0
+    kp_z_per_s: float = 1.0
+    alt_tolerance_m: float = 0.15
+    pos_tolerance_m: float = 0.25
+    settle_speed_m_s: float = 0.2
+    position_stale_s: float = 0.5
+    """LOCAL_POSITION_NED older than this: command zero velocity and wait."""
+    retry_period_s: float = 1.0
+    """Period of retries after MAV_RESULT_TEMPORARILY_REJECTED (pre-arm, no position yet)."""
+    connect_timeout_s: float = 10.0
+    configure_timeout_s: float = 5.0
+    stream_timeout_s: float = 5.0
+    offboard_timeout_s: float = 5.0
+    arm_timeout_s: float = 15.0
+    takeoff_timeout_s: float = 30.0
+    climb_timeout_s: float = 30.0
+    goto_timeout_s: float = 60.0
+    hold_timeout_s: float = 5.0
+    land_timeout_s: float = 60.0
+    disarm_after_landed_s: float = 5.0
+    """Shutdown: send a (non-forced) disarm if still armed this long after the vehicle reports landed."""
+
+    def timeout_s(self, phase: Phase) -> float:
+        return {
+            Phase.CONNECT: self.connect_timeout_s, Phase.CONFIGURE: self.configure_timeout_s,
+            Phase.STREAM: self.stream_timeout_s, Phase.OFFBOARD: self.offboard_timeout_s,
+            Phase.ARM: self.arm_timeout_s, Phase.TAKEOFF: self.takeoff_timeout_s,
+            Phase.CLIMB: self.climb_timeout_s, Phase.GOTO: self.goto_timeout_s,
+            Phase.HOLD: self.hold_timeout_s, Phase.LAND: self.land_timeout_s,
+        }.get(phase, math.inf)
+
+
+@dataclass(frozen=True)
+class Status:
+    """One operator line: a phase change (``retry`` False) or a retry/warning within a phase."""
+
+    phase: Phase
+    text: str
+    now: float
+    retry: bool = False
+
+
+@dataclass(frozen=True)
+class StepResult:
+    phase: Phase
+    sent_setpoint: bool
+    done: bool
+
+
+StatusCallback = Callable[[Status], None]
+
+
+@dataclass
+class _ModeRequest:
+    """A command that must be ACCEPTED and then *observed* (HEARTBEAT), with TEMP_REJECTED retries."""
+
+    pending: PendingCommand | None = None
+    retry_at: float = -math.inf
+    accepted: bool = False
+    attempts: int = 0
+
+
+class _Machine:
+    """Shared phase bookkeeping, command/mode handling and the setpoint stream."""
+
+    terminal: tuple[Phase, ...] = ()
+
+    def __init__(self, client: VehicleClient, config: BringUpConfig, on_status: StatusCallback | None,
+                 first: Phase) -> None:
+        self.client = client
+        self.config = config
+        self.on_status = on_status
+        self.phase = first
+        self.history: list[Phase] = [first]
+        self.error: PhaseFailed | None = None
+        self._entered_s: float | None = None
+        self._req = _ModeRequest()
+        self._streaming = False
+        self._vel_cmd = (0.0, 0.0, 0.0)
+        self._yaw: float | None = None
+        self._stale_warned = False
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def quirks(self) -> AutopilotQuirks:
+        assert self.client.quirks is not None
+        return self.client.quirks
+
+    def _status(self, text: str, now: float, retry: bool = False) -> None:
+        (log.warning if retry else log.info)("[%s] %s", self.phase.name, text)
+        if self.on_status is not None:
+            self.on_status(Status(self.phase, text, now, retry))
+
+    def _enter(self, phase: Phase, now: float, text: str = "") -> None:
+        self.phase = phase
+        self.history.append(phase)
+        self._entered_s = now
+        self._req = _ModeRequest()
+        self._stale_warned = False
+        self._status(text or f"entering {phase.name}", now)
+
+    def _fail(self, reason: str, result: int | None = None, cause: BaseException | None = None) -> PhaseFailed:
+        err = PhaseFailed(self.phase, reason, result)
+        err.__cause__ = cause
+        return err
+
+    def _elapsed(self, now: float) -> float:
+        assert self._entered_s is not None
+        return now - self._entered_s
+
+    def _fresh_position(self, now: float) -> LocalPosition | None:
+        pos = self.client.position
+        if pos is None or now - pos.received_s > self.config.position_stale_s:
+            if not self._stale_warned:
+                self._stale_warned = True
+                self._status("waiting for LOCAL_POSITION_NED", now, retry=True)
+            return None
+        self._stale_warned = False
+        return pos
+
+    def _request(self, spec: CommandSpec, now: float, what: str, observed: Callable[[], bool]) -> bool:
+        """Drive one must-be-observed request; True once ``observed()``. Raises PhaseFailed on refusal."""
+        req = self._req
+        if observed():
+            return True
+        if req.accepted:
+            return False  # ACKed: wait for the HEARTBEAT to show it (bounded by the phase timeout)
+        p = req.pending
+        if p is None:
+            if now >= req.retry_at:
+                req.attempts += 1
+                req.pending = self.client.start_command(spec)
+            return False
+        if not p.done:
+            return False
+        req.pending = None
+        if p.error is not None:
+            if isinstance(p.error, VehicleLost):
+                raise p.error
+            raise self._fail(f"{what}: {p.error}", cause=p.error)
+        assert p.ack is not None
+        if p.ack.result == mavlink.MAV_RESULT_ACCEPTED:
+            req.accepted = True
+            return observed()
+        if p.ack.result == TEMP_REJECTED:
+            req.retry_at = now + self.config.retry_period_s
+            why = self.client.last_statustext or "no reason given"
+            self._status(f"{what} temporarily rejected (attempt {req.attempts}): {why}; retrying", now, retry=True)
+            return False
+        try:
+            p.result_or_raise()
+        except MavlinkError as err:
+            raise self._fail(f"{what}: {err}", p.ack.result, err) from err
+        return False
+
+    def _check_timeout(self, now: float) -> None:
+        limit = self.config.timeout_s(self.phase)
+        if self._elapsed(now) > limit:
+            why = f"timed out after {limit:g} s"
+            req = self._req
+            if req.accepted:
+                why += " (command ACCEPTED but the HEARTBEAT never showed it)"
+            elif req.attempts:
+                why += f" after {req.attempts} attempt(s); last vehicle text: {self.client.last_statustext!r}"
+            raise self._fail(why, TEMP_REJECTED if req.attempts and not req.accepted else None,
+                             LinkTimeout(self.phase.name, limit))
+
+    def _send_stream(self) -> bool:
+        if not self._streaming or self.client.sysid is None:
+            return False
+        vn, ve, vd = self._vel_cmd
+        if vn == 0.0 and ve == 0.0 and vd == 0.0:
+            self.client.send_hold(self._yaw)
+        else:
+            self.client.send_velocity(self._vel_cmd, self._yaw)
+        return True
+
+    # ------------------------------------------------------------------ the step
+    def step(self, now: float) -> StepResult:
+        """Advance the machine at time ``now`` (same clock as the client); raises PhaseFailed once."""
+        if self.phase is Phase.FAILED:
+            assert self.error is not None
+            raise self.error
+        self.client.poll()
+        if self._entered_s is None:
+            self._entered_s = now
+            self._status(f"entering {self.phase.name}", now)
+        if self.phase not in self.terminal:
+            try:
+                self.client.check_alive()
+                self._vel_cmd = (0.0, 0.0, 0.0)
+                self._run_phase(now)
+                if self.phase not in self.terminal:
+                    self._check_timeout(now)
+            except VehicleLost as err:
+                self._abort(self._fail(f"vehicle lost: {err}", cause=err), now)
+            except PhaseFailed as err:
+                self._abort(err, now)
+        sent = self._send_stream()
+        return StepResult(self.phase, sent, self.phase in self.terminal)
+
+    def _abort(self, err: PhaseFailed, now: float) -> None:
+        self.error = err
+        self._status(str(err), now, retry=True)
+        self.phase = Phase.FAILED
+        self.history.append(Phase.FAILED)
+        self._streaming = False
+        raise err
+
+    def _run_phase(self, now: float) -> None:
+        raise NotImplementedError
+
+
+class BringUp(_Machine):
+    """CONNECT .. READY for one vehicle (profile chosen from HEARTBEAT.autopilot)."""
+
+    terminal = (Phase.READY,)
+
+    def __init__(self, client: VehicleClient, target: Target, config: BringUpConfig = BringUpConfig(),
+                 on_status: StatusCallback | None = None) -> None:
+        super().__init__(client, config, on_status, Phase.CONNECT)
+        self.target = target
+        self._yaw = target.yaw_rad
+        self._config_queue: list[Callable[[], PendingCommand | PendingParam]] = []
+        self._config_current: PendingCommand | PendingParam | None = None
+        self._stream_first_s: float | None = None
+        self._stream_count = 0
+
+    @property
+    def ready(self) -> bool:
+        return self.phase is Phase.READY
+
+    def _run_phase(self, now: float) -> None:
+        {Phase.CONNECT: self._connect, Phase.CONFIGURE: self._configure, Phase.STREAM: self._stream,
+         Phase.OFFBOARD: self._offboard, Phase.ARM: self._arm, Phase.TAKEOFF: self._takeoff,
+         Phase.CLIMB: self._climb, Phase.GOTO: self._goto}[self.phase](now)
+
+    # ------------------------------------------------------------------ phases
+    def _connect(self, now: float) -> None:
+        c = self.client
+        if c.connect_error is not None:
+            raise self._fail(str(c.connect_error), cause=c.connect_error)
+        if not c.connected:
+            return
+        hb = c.heartbeat
+        assert hb is not None
+        self._enter(Phase.CONFIGURE, now, f"connected to sysid {c.sysid} ({self.quirks.name}), "
+                                          f"mode {self.quirks.mode_name(hb.custom_mode)}, armed {hb.armed}")
+        cfg = self.config
+        if cfg.position_rate_hz is not None:
+            rate = cfg.position_rate_hz
+            self._config_queue.append(lambda: c.start_command(set_message_interval(LOCAL_POSITION_NED_ID, rate)))
+        for msg_id, hz in cfg.extra_intervals_hz:
+            self._config_queue.append(lambda m=msg_id, r=hz: c.start_command(set_message_interval(m, r)))
+        for name, value, ptype in self.quirks.speed_limit_params(cfg.xy_vel_max_m_s, cfg.acc_hor_max_m_s2):
+            self._config_queue.append(lambda n=name, v=value, t=ptype: c.start_param_set(n, v, t))
+
+    def _configure(self, now: float) -> None:
+        cur = self._config_current
+        if cur is not None:
+            if not cur.done:
+                return
+            try:
+                if isinstance(cur, PendingCommand):
+                    cur.result_or_raise()
+                else:
+                    cur.value_or_raise()
+            except VehicleLost:
+                raise
+            except MavlinkError as err:
+                raise self._fail(str(err), getattr(err, "result", None), err) from err
+            self._config_current = None
+        if self._config_queue:
+            self._config_current = self._config_queue.pop(0)()
+            return
+        if self.quirks.streams_setpoints_before_mode:
+            self._streaming = True
+            self._enter(Phase.STREAM, now, f"streaming zero-velocity setpoints for {self.config.stream_s:g} s")
+        else:
+            self._enter(Phase.OFFBOARD, now, f"switching to {self.quirks.mode_name(self._offboard_mode)}")
+
+    @property
+    def _offboard_mode(self) -> int:
+        return self.quirks.mode_number(ModeKind.OFFBOARD)
+
+    def _stream(self, now: float) -> None:
+        # The setpoint of this step is sent after the phase logic; count it now.
+        if self._stream_first_s is None:
+            self._stream_first_s = now
+        self._stream_count += 1
+        elapsed = now - self._stream_first_s
+        cfg = self.config
+        if elapsed >= cfg.stream_s and self._stream_count >= cfg.min_stream_rate_hz * cfg.stream_s:
+            self._enter(Phase.OFFBOARD, now, f"{self._stream_count} setpoints in {elapsed:.2f} s; "
+                                              f"switching to {self.quirks.mode_name(self._offboard_mode)}")
+        elif elapsed > cfg.stream_s and self._stream_count < cfg.min_stream_rate_hz * elapsed * 0.5:
+            raise self._fail(f"step() called too slowly: {self._stream_count} setpoints in {elapsed:.2f} s "
+                             f"(need >= {cfg.min_stream_rate_hz:g} Hz)")
+
+    def _offboard(self, now: float) -> None:
+        hb = self.client.heartbeat
+        assert hb is not None
+        spec = self.quirks.set_mode(ModeKind.OFFBOARD, hb.armed)
+        name = self.quirks.mode_name(self._offboard_mode)
+        if self._request(spec, now, name, lambda: self._in_mode(ModeKind.OFFBOARD)):
+            self._enter(Phase.ARM, now, f"HEARTBEAT shows {name}; arming")
+
+    def _in_mode(self, kind: ModeKind) -> bool:
+        hb = self.client.heartbeat
+        return hb is not None and self.quirks.is_mode(hb.custom_mode, kind)
+
+    def _armed(self) -> bool:
+        hb = self.client.heartbeat
+        return hb is not None and hb.armed
+
+    def _arm(self, now: float) -> None:
+        self._require_mode(ModeKind.OFFBOARD)
+        if not self._request(self.quirks.arm(), now, "arming", self._armed):
+            return
+        if self.quirks.needs_takeoff_before_velocity:
+            self._enter(Phase.TAKEOFF, now, f"armed; NAV_TAKEOFF to {self.target.altitude_m:g} m at once")
+        else:
+            self._enter(Phase.CLIMB, now, f"armed; climbing to {self.target.altitude_m:g} m by velocity")
+
+    def _require_mode(self, kind: ModeKind) -> None:
+        hb = self.client.heartbeat
+        if hb is not None and not self.quirks.is_mode(hb.custom_mode, kind):
+            raise self._fail(f"vehicle left {self.quirks.mode_name(self.quirks.mode_number(kind))}: "
+                             f"now {self.quirks.mode_name(hb.custom_mode)} "
+                             f"({self.client.last_statustext or 'no text'})")
+
+    def _require_armed(self) -> None:
+        if not self._armed():
+            raise self._fail(f"vehicle disarmed ({self.client.last_statustext or 'no text'})")
+
+    def _takeoff(self, now: float) -> None:
+        self._require_armed()
+        alt = self.target.altitude_m
+
+        def reached() -> bool:
+            pos = self.client.position
+            return pos is not None and -pos.down_m >= alt - self.config.alt_tolerance_m
+
+        if self._request(self.quirks.takeoff(alt), now, "takeoff", reached):
+            self._streaming = True
+            self._enter(Phase.GOTO, now, f"at {alt:g} m; going to N {self.target.north_m:g} "
+                                         f"E {self.target.east_m:g}")
+
+    def _z_cmd(self, pos: LocalPosition) -> float:
+        err = -self.target.altitude_m - pos.down_m
+        return _clamp(self.config.kp_z_per_s * err, self.config.climb_speed_m_s)
+
+    def _climb(self, now: float) -> None:
+        self._require_mode(ModeKind.OFFBOARD)
+        self._require_armed()
+        pos = self._fresh_position(now)
+        if pos is None:
+            return
+        self._vel_cmd = (0.0, 0.0, self._z_cmd(pos))
+        cfg = self.config
+        if abs(pos.down_m + self.target.altitude_m) < cfg.alt_tolerance_m and abs(pos.vd_m_s) < cfg.settle_speed_m_s:
+            self._vel_cmd = (0.0, 0.0, 0.0)
+            self._enter(Phase.GOTO, now, f"at {-pos.down_m:.2f} m; going to N {self.target.north_m:g} "
+                                         f"E {self.target.east_m:g}")
+
+    def _goto(self, now: float) -> None:
+        self._require_mode(ModeKind.OFFBOARD)
+        self._require_armed()
+        pos = self._fresh_position(now)
+        if pos is None:
+            return
+        cfg = self.config
+        en, ee = self.target.north_m - pos.north_m, self.target.east_m - pos.east_m
+        vn, ve = cfg.kp_xy_per_s * en, cfg.kp_xy_per_s * ee
+        speed = math.hypot(vn, ve)
+        if speed > cfg.goto_speed_m_s:
+            vn, ve = vn * cfg.goto_speed_m_s / speed, ve * cfg.goto_speed_m_s / speed
+        self._vel_cmd = (vn, ve, self._z_cmd(pos))
+        if math.hypot(en, ee) < cfg.pos_tolerance_m and math.hypot(pos.vn_m_s, pos.ve_m_s) < cfg.settle_speed_m_s \
+                and abs(pos.down_m + self.target.altitude_m) < cfg.alt_tolerance_m:
+            self._vel_cmd = (0.0, 0.0, 0.0)
+            self._enter(Phase.READY, now, f"READY at N {pos.north_m:.2f} E {pos.east_m:.2f} "
+                                          f"alt {-pos.down_m:.2f} m; holding")
+
+
+class Shutdown(_Machine):
+    """HOLD -> LAND -> DISARMED. PX4: zero-velocity setpoints continue until the HEARTBEAT leaves OFFBOARD."""
+
+    terminal = (Phase.DISARMED,)
+
+    def __init__(self, client: VehicleClient, config: BringUpConfig = BringUpConfig(),
+                 on_status: StatusCallback | None = None, streaming: bool = True) -> None:
+        super().__init__(client, config, on_status, Phase.HOLD)
+        self._streaming = streaming and client.quirks is not None and self._in(ModeKind.OFFBOARD)
+        self._landed_since: float | None = None
+        self._disarm: PendingCommand | None = None
+
+    def _in(self, kind: ModeKind) -> bool:
+        hb = self.client.heartbeat
+        return hb is not None and self.client.quirks is not None and self.client.quirks.is_mode(hb.custom_mode, kind)
+
+    def _armed(self) -> bool:
+        hb = self.client.heartbeat
+        return hb is not None and hb.armed
+
+    def _run_phase(self, now: float) -> None:
+        if self.client.quirks is None:
+            raise self._fail("not connected")
+        if not self._armed():
+            self._streaming = False
+            self._enter(Phase.DISARMED, now, "disarmed")
+            return
+        if self.phase is Phase.HOLD:
+            self._hold(now)
+        else:
+            self._land(now)
+
+    def _hold(self, now: float) -> None:
+        spec = self.quirks.set_mode(ModeKind.HOLD, armed=True)
+        name = self.quirks.mode_name(self.quirks.mode_number(ModeKind.HOLD))
+        try:
+            done = self._request(spec, now, name, lambda: self._in(ModeKind.HOLD))
+            if not done and self._elapsed(now) > self.config.hold_timeout_s:
+                raise self._fail(f"timed out after {self.config.hold_timeout_s:g} s")
+        except PhaseFailed as err:  # landing is still the safe thing to do
+            self._status(f"{err}; landing anyway", now, retry=True)
+            done = True
+        if done:
+            self._streaming = False
+            self._enter(Phase.LAND, now, "landing")
+
+    def _land(self, now: float) -> None:
+        landing = self._in(ModeKind.LAND) or self.client.landed_state in (
+            mavlink.MAV_LANDED_STATE_LANDING, mavlink.MAV_LANDED_STATE_ON_GROUND)
+        if not self._request(self.quirks.land(), now, "land", lambda: landing):
+            return
+        if self.client.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND:
+            if self._landed_since is None:
+                self._landed_since = now
+                self._status("landed; waiting for disarm", now)
+            elif now - self._landed_since > self.config.disarm_after_landed_s and self._disarm is None:
+                self._status("still armed on the ground; sending disarm", now, retry=True)
+                self._disarm = self.client.start_command(self.quirks.disarm())
+        else:
+            self._landed_since = None
+
+
+def _clamp(x: float, limit: float) -> float:
+    return max(-limit, min(limit, x))
+
+
+# ---------------------------------------------------------------------- blocking wrappers
+def _wall_sleep_until(deadline: float) -> None:
+    delay = deadline - time.monotonic()
+    if delay > 0:
+        time.sleep(delay)
+
+
+def run_machine(machine: _Machine, clock: Clock = time.monotonic,
+                sleep_until: Callable[[float], None] | None = None, rate_hz: float = 20.0) -> _Machine:
+    """Step ``machine`` at ``rate_hz`` on absolute deadlines until it reaches its terminal phase."""
+    if sleep_until is None:
+        if clock is not time.monotonic:
+            raise ValueError("pass sleep_until when clock is not time.monotonic")
+        sleep_until = _wall_sleep_until
+    period = 1.0 / rate_hz
+    deadline = clock()
+    while True:
+        if machine.step(clock()).done:
+            return machine
+        deadline += period
+        now = clock()
+        if deadline < now - period:  # fell far behind: do not burst, restart the grid
+            deadline = now
+        sleep_until(deadline)
+
+
+def bring_up(client: VehicleClient, target: Target, clock: Clock = time.monotonic,
+             sleep_until: Callable[[float], None] | None = None, *, config: BringUpConfig = BringUpConfig(),
+             on_status: StatusCallback | None = None, rate_hz: float = 20.0) -> BringUp:
+    """Blocking bring-up to READY (raises PhaseFailed). The caller must keep streaming setpoints
+    (``machine.step(now)`` in READY sends zero velocity) within PX4's COM_OF_LOSS_T (1 s)."""
+    machine = BringUp(client, target, config, on_status)
+    run_machine(machine, clock, sleep_until, rate_hz)
+    return machine
+
+
+def shut_down(client: VehicleClient, clock: Clock = time.monotonic,
+              sleep_until: Callable[[float], None] | None = None, *, config: BringUpConfig = BringUpConfig(),
+              on_status: StatusCallback | None = None, rate_hz: float = 20.0) -> Shutdown:
+    """Blocking HOLD -> LAND -> DISARMED (raises PhaseFailed)."""
+    machine = Shutdown(client, config, on_status)
+    run_machine(machine, clock, sleep_until, rate_hz)
+    return machine
+
+
+__all__ = ["BringUp", "BringUpConfig", "Phase", "Shutdown", "Status", "StepResult", "Target", "bring_up",
+           "run_machine", "shut_down"]

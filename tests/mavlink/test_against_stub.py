@@ -1,0 +1,191 @@
+"""VehicleClient + bring-up against the sim_vehicles stub as a subprocess on free ports.
+
+Realtime tests use the blocking helpers; lockstep tests drive BringUp.step / Shutdown.step with
+the stub's sim time (`--clock external`), as a conductor would. Waits are deadlines on events.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import time
+
+import pytest
+
+from mass_fleet.mavlink.autopilots import ModeKind
+from mass_fleet.mavlink.bringup import (BringUp, BringUpConfig, Phase, PhaseFailed, Shutdown, Status, Target,
+                                        bring_up, shut_down)
+from mass_fleet.mavlink.errors import VehicleLost, VehicleRejected
+from mass_fleet.mavlink.vehicle import VehicleClient
+
+from conftest import free_udp_port
+
+pytestmark = pytest.mark.slow
+PX4_BRINGUP = [Phase.CONNECT, Phase.CONFIGURE, Phase.STREAM, Phase.OFFBOARD, Phase.ARM, Phase.CLIMB, Phase.GOTO,
+               Phase.READY]
+AP_BRINGUP = [Phase.CONNECT, Phase.CONFIGURE, Phase.OFFBOARD, Phase.ARM, Phase.TAKEOFF, Phase.GOTO, Phase.READY]
+
+
+def _stream_for(client: VehicleClient, seconds: float, setpoint, rate_hz: float = 20.0) -> int:  # noqa: ANN001
+    """Realtime setpoint stream on absolute deadlines: setpoint(t) -> (vel, acc); blocks on the socket between sends."""
+    start = time.monotonic()
+    next_send, sent = start, 0
+    while (now := time.monotonic()) < start + seconds:
+        client.poll()
+        if now >= next_send:
+            client.send_setpoint(*setpoint(now - start))
+            sent += 1
+            next_send += 1.0 / rate_hz
+        select.select([client.fileno()], [], [], max(0.0, min(next_send, start + seconds) - time.monotonic()))
+    return sent
+
+
+def test_px4_bring_up_stream_and_shutdown_realtime(start_stub) -> None:  # noqa: ANN001
+    port = free_udp_port()
+    client = VehicleClient(f"udpin://127.0.0.1:{port}")
+    stub = start_stub(port, "--start", "10,20")  # spawn point = LOCAL_NED origin, like PX4 SITL
+    lines: list[Status] = []
+    stub_setpoints_at_offboard: list[int] = []
+
+    def on_status(s: Status) -> None:
+        lines.append(s)
+        if s.phase is Phase.OFFBOARD and not s.retry and not stub_setpoints_at_offboard:
+            stub_setpoints_at_offboard.append(stub.state(1)["setpoints"])
+
+    try:
+        m = bring_up(client, Target(altitude_m=2.0, north_m=3.0, east_m=-2.0),
+                     config=BringUpConfig(position_rate_hz=50.0), on_status=on_status)
+        assert m.history == PX4_BRINGUP
+        s = stub.state(1)
+        assert s["armed"] and s["mode"] == "OFFBOARD"
+        assert s["d"] == pytest.approx(-2.0, abs=0.2)
+        assert (s["n"], s["e"]) == (pytest.approx(3.0, abs=0.3), pytest.approx(-2.0, abs=0.3))
+        assert stub_setpoints_at_offboard[0] >= 10  # >= 1 s at >= 10 Hz before DO_SET_MODE
+        assert client.counters["rx_garbage"] == 0 and "invalid_setpoint" not in s["counters"]
+
+        # Accelerate at u = 1 m/s^2 north for 1 s (v_sp = v + u Tc, a_ff = u), then cruise at 1 m/s for 1 s.
+        u, tc = 1.0, 0.05
+        p0 = client.position
+        sent = _stream_for(client, 1.0, lambda t: ((u * (t + tc), 0.0, 0.0), (u, 0.0, 0.0)))
+        p1 = client.position
+        assert sent >= 19
+        assert p1.time_boot_ms - p0.time_boot_ms == pytest.approx(1000, abs=120)
+        assert p1.vn_m_s == pytest.approx(1.0, abs=0.15)
+        assert p1.north_m - p0.north_m == pytest.approx(0.5, abs=0.15)
+        _stream_for(client, 1.0, lambda t: ((1.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+        p2 = client.position
+        assert p2.north_m - p1.north_m == pytest.approx(1.0, abs=0.15)
+        assert p2.vn_m_s == pytest.approx(1.0, abs=0.05)
+        assert abs(p2.east_m - p0.east_m) < 0.1 and abs(p2.down_m - p0.down_m) < 0.1
+
+        t0 = time.monotonic()
+        sd = shut_down(client, on_status=lines.append)
+        assert sd.history == [Phase.HOLD, Phase.LAND, Phase.DISARMED]
+        s = stub.state(1)
+        assert not s["armed"] and s["d"] == pytest.approx(0.0, abs=0.05)
+        assert time.monotonic() - t0 < 15.0
+        assert not client.heartbeat.armed
+    finally:
+        client.close()
+
+
+def test_offboard_without_setpoints_is_rejected_with_result_1(start_stub) -> None:  # noqa: ANN001
+    port = free_udp_port()
+    client = VehicleClient(f"udpin://127.0.0.1:{port}")
+    start_stub(port)
+    try:
+        client.wait_connected(10.0)
+        with pytest.raises(VehicleRejected) as info:
+            client.command(client.quirks.set_mode(ModeKind.OFFBOARD, armed=False))
+        assert (info.value.command, info.value.result) == (176, 1)
+        client.wait_until(lambda: "offboard" in client.last_statustext.lower(), 3.0, "STATUSTEXT")
+        assert client.quirks.is_mode(client.heartbeat.custom_mode, ModeKind.HOLD)
+    finally:
+        client.close()
+
+
+def test_vehicle_that_vanishes_is_lost_within_the_timeout(start_stub) -> None:  # noqa: ANN001
+    port = free_udp_port()
+    client = VehicleClient(f"udpin://127.0.0.1:{port}", heartbeat_timeout_s=1.0)
+    stub = start_stub(port)
+    try:
+        client.wait_connected(10.0)
+        client.wait_until(lambda: client.position is not None, 3.0, "LOCAL_POSITION_NED")
+        stub.kill()
+        t_kill = time.monotonic()
+        pending = client.start_command(client.quirks.arm())
+        with pytest.raises(VehicleLost):
+            client.wait_until(lambda: False, 5.0, "nothing")
+        elapsed = time.monotonic() - t_kill
+        assert elapsed <= 1.0 + 0.3  # last HEARTBEAT <= 1 s old at the kill, plus scheduling slack
+        assert client.lost and isinstance(pending.error, VehicleLost)
+    finally:
+        client.close()
+
+
+def _lockstep(client_clock: list[float], stub, machine, sysid: int, dt_us: int = 20_000,  # noqa: ANN001
+              max_steps: int = 3000) -> list[int]:
+    """Drive machine.step with the stub's sim time; returns the stub's setpoint counter per step."""
+    counts = []
+    for _ in range(max_steps):
+        r = machine.step(client_clock[0])
+        if r.done:
+            return counts
+        reply = stub.ctl.step(dt_us, [sysid] if r.sent_setpoint else None)
+        client_clock[0] = reply["time_us"] / 1e6
+        counts.append(len(reply.get("late", [])))
+    raise AssertionError(f"not done after {max_steps} steps: {machine.phase}")
+
+
+def test_ardupilot_profile_guided_arm_takeoff_then_velocity_lockstep(start_stub) -> None:  # noqa: ANN001
+    port = free_udp_port()
+    t = [0.0]
+    client = VehicleClient(f"udpin://127.0.0.1:{port}", clock=lambda: t[0])
+    stub = start_stub(port, "--clock", "external", "--autopilot", "ardupilot", "--sysid-base", "3",
+                      "--start", "0,0")
+    lines: list[Status] = []
+    setpoints_before_goto: list[int] = []
+
+    def on_status(s: Status) -> None:
+        lines.append(s)
+        if s.phase is Phase.GOTO and not s.retry and not setpoints_before_goto:
+            setpoints_before_goto.append(stub.state(3)["setpoints"])
+
+    try:
+        m = BringUp(client, Target(3.0, -4.0, 2.0), BringUpConfig(position_rate_hz=50.0), on_status)
+        late = _lockstep(t, stub, m, 3)
+        assert m.history == AP_BRINGUP and client.sysid == 3 and client.quirks.name == "ardupilot"
+        assert any(x.retry and "GUIDED temporarily rejected" in x.text and "PreArm" in x.text for x in lines)
+        assert setpoints_before_goto == [0]  # no velocity setpoint before the takeoff finished
+        assert sum(late) == 0  # every awaited tick had its setpoint
+        s = stub.state(3)
+        assert s["mode"] == "GUIDED" and s["armed"]
+        assert s["d"] == pytest.approx(-3.0, abs=0.2)
+        assert (s["n"], s["e"]) == (pytest.approx(-4.0, abs=0.3), pytest.approx(2.0, abs=0.3))
+        sd = Shutdown(client, BringUpConfig(), lines.append)
+        _lockstep(t, stub, sd, 3)
+        assert sd.history == [Phase.HOLD, Phase.LAND, Phase.DISARMED]
+        s = stub.state(3)
+        assert not s["armed"] and s["d"] == pytest.approx(0.0, abs=0.05) and s["mode"] == "LAND"
+    finally:
+        client.close()
+
+
+def test_px4_offboard_refused_without_local_position_is_a_named_offboard_failure_lockstep(start_stub) -> None:  # noqa: ANN001
+    port = free_udp_port()
+    t = [0.0]
+    client = VehicleClient(f"udpin://127.0.0.1:{port}", clock=lambda: t[0])
+    stub = start_stub(port, "--clock", "external", "--ekf-delay-s", "1000")  # never a valid local position
+    lines: list[Status] = []
+    try:
+        m = BringUp(client, Target(2.0), BringUpConfig(offboard_timeout_s=5.0, position_rate_hz=50.0), lines.append)
+        with pytest.raises(PhaseFailed) as info:
+            _lockstep(t, stub, m, 1)
+        # PX4 (and the stub) refuse OFFBOARD without a valid position: named failure in OFFBOARD, result 1
+        assert info.value.phase is Phase.OFFBOARD and info.value.result == 1
+        assert "no valid local position" in str(info.value)
+        retries = [x for x in lines if x.retry and x.phase is Phase.OFFBOARD]
+        assert len(retries) >= 4
+        assert m.phase is Phase.FAILED
+    finally:
+        client.close()
