@@ -134,5 +134,167 @@ def sweep(scenario_file: Path, seeds: int, overrides: tuple[str, ...], out_dir: 
     print_sweep(document, path)
 
 
+@main.command()
+@click.argument("scenario_file", type=click.Path(path_type=Path))
+@click.option("--clock", type=click.Choice(["realtime", "lockstep"]), default="realtime", show_default=True,
+              help="realtime: wall clock, as a flight; lockstep: the world steps every process.")
+@click.option("--out", "out_dir", type=click.Path(path_type=Path),
+              help="Output folder (must be new or empty) [default: runs/<scenario>-<clock>-<time>].")
+@set_option
+@click.option("--echo", is_flag=True, help="Also print every process's log lines, prefixed with its name.")
+@_friendly_errors
+def up(scenario_file: Path, clock: str, out_dir: Path | None, overrides: tuple[str, ...], echo: bool) -> None:
+    """Bring the whole fleet up on this machine: vehicles, world, one companion per agent."""
+    import time
+
+    from mass_fleet.config import build
+    from mass_fleet.config.loader import load_scenario
+    from mass_fleet.launch.supervisor import FleetOptions, run_fleet
+    from mass_fleet.report.console import print_summary
+    from mass_fleet.world.result import ResultError, write_fleet_outputs
+
+    scenario = load_scenario(scenario_file, overrides)
+    out_dir = out_dir or Path("runs") / f"{scenario.name}-{clock}-{time.strftime('%Y%m%d-%H%M%S')}"
+    outcome = run_fleet(scenario_file, overrides, clock, out_dir, options=FleetOptions(echo=echo))  # type: ignore[arg-type]
+    extra = {"outcome": outcome.outcome, "fleet": outcome.fleet}
+    if outcome.failed_process:
+        extra["failed_process"] = outcome.failed_process
+        extra["error"] = outcome.error
+    try:
+        figures, written = write_fleet_outputs(scenario, out_dir, clock, build.start_positions(scenario), extra)
+    except ResultError as exc:
+        click.echo(f"mass-fleet: no result: {exc}", err=True)
+        figures, written = None, []
+    if figures is not None:
+        try:
+            import json
+
+            world_doc = json.loads((out_dir / "world.json").read_text())
+            figures.extra["real_time_factor"] = round(world_doc["end_t_s"] / max(world_doc["wall_s"], 1e-9), 2)
+        except (OSError, ValueError, KeyError):
+            pass
+        print_summary(scenario, clock, figures, written + [out_dir / "run.json"])
+    if outcome.outcome != "completed":
+        click.echo(f"mass-fleet: run {outcome.outcome}: {outcome.failed_process or ''} {outcome.error or ''}".rstrip(), err=True)
+        for line in outcome.last_lines[-10:]:
+            click.echo(f"  {line}", err=True)
+    sys.exit(outcome.exit_code)
+
+
+def _logging(level: str) -> None:
+    import logging
+
+    logging.basicConfig(level=level.upper(), format="%(asctime)s.%(msecs)03d %(levelname)s %(name)s: %(message)s",
+                        datefmt="%H:%M:%S")
+
+
+def _spawn(value: str | None) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    try:
+        n, e = (float(v) for v in value.split(","))
+    except ValueError:
+        raise click.BadParameter(f"expected N,E in metres, got {value!r}") from None
+    return n, e
+
+
+zenoh_option = click.option("--zenoh", "zenoh_endpoint", default="tcp/127.0.0.1:7447", show_default=True,
+                            help="Zenoh router to connect to (client mode; multicast scouting is always off).")
+fleet_option = click.option("--fleet", default=None, help="Fleet id in the Zenoh keys mass/<fleet>/... [default: the scenario name].")
+clock_option = click.option("--clock", type=click.Choice(["realtime", "lockstep"]), default="realtime", show_default=True)
+
+
+@main.command()
+@click.argument("scenario_file", type=click.Path(path_type=Path))
+@click.option("--id", "agent_id", type=click.IntRange(min=1), required=True, help="Agent number (1 = the leader).")
+@click.option("--vehicle", "vehicle_url", default=None,
+              help="MAVLink URL of this agent's vehicle [default: udpin://127.0.0.1:(14540+id-1), PX4 SITL's API link].")
+@zenoh_option
+@fleet_option
+@clock_option
+@click.option("--spawn", default=None, help="N,E of the vehicle's local origin in the fleet frame [default: the agent's start].")
+@set_option
+@click.option("--log-level", default="info", show_default=True)
+@_friendly_errors
+def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_endpoint: str, fleet: str | None,
+          clock: str, spawn: str | None, overrides: tuple[str, ...], log_level: str) -> None:
+    """One agent's companion process: bring the vehicle up, fly the law with the neighbours, land."""
+    from mass_fleet.agent.node import AgentConfig, AgentNode
+    from mass_fleet.comms.zenoh_bus import ZenohBus
+    from mass_fleet.comms.zenoh_config import client_endpoint
+    from mass_fleet.config import build
+    from mass_fleet.config.loader import load_scenario
+
+    _logging(log_level)
+    scenario = load_scenario(scenario_file, overrides)
+    if agent_id > scenario.fleet.agent_count:
+        raise click.BadParameter(f"the scenario has agents 1..{scenario.fleet.agent_count}", param_hint="--id")
+    start = build.start_positions(scenario)[agent_id - 1]
+    config = AgentConfig(agent_id, vehicle_url or f"udpin://127.0.0.1:{14540 + agent_id - 1}", clock,  # type: ignore[arg-type]
+                         _spawn(spawn) or (float(start[0]), float(start[1])))
+    with ZenohBus.open(client_endpoint(zenoh_endpoint)) as bus:
+        node = AgentNode(scenario, config, bus, fleet or scenario.name)
+        try:
+            node.run()
+        finally:
+            node.close()
+
+
+@main.command()
+@click.argument("scenario_file", type=click.Path(path_type=Path))
+@zenoh_option
+@fleet_option
+@clock_option
+@click.option("--vehicles-control", default=None, metavar="HOST:PORT",
+              help="sim-vehicles' control channel (needed for lockstep; gives the release time in realtime).")
+@click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("."), show_default=True,
+              help="Where world.json goes.")
+@set_option
+@click.option("--log-level", default="info", show_default=True)
+@_friendly_errors
+def world(scenario_file: Path, zenoh_endpoint: str, fleet: str | None, clock: str, vehicles_control: str | None,
+          out_dir: Path, overrides: tuple[str, ...], log_level: str) -> None:
+    """The world: ground truth, the sim clock (lockstep conductor), release and end of the run."""
+    from mass_fleet.comms.zenoh_bus import ZenohBus
+    from mass_fleet.comms.zenoh_config import client_endpoint
+    from mass_fleet.config.loader import load_scenario
+    from mass_fleet.world.conductor import run_world
+    from mass_fleet.world.vehicle_control import VehicleControl
+
+    _logging(log_level)
+    scenario = load_scenario(scenario_file, overrides)
+    control = VehicleControl(vehicles_control) if vehicles_control else None
+    with ZenohBus.open(client_endpoint(zenoh_endpoint)) as bus:
+        record = run_world(scenario, bus, fleet or scenario.name, clock, control, out_dir)  # type: ignore[arg-type]
+    click.echo(f"world: run over ({record.end_reason}) at t = {record.end_t_s:.2f} s, {record.ticks} ticks, "
+               f"{record.wall_s:.1f} s wall")
+
+
+@main.command()
+@click.option("--listen", "listen", multiple=True, default=["tcp/127.0.0.1:7447"], show_default=True,
+              help="Endpoint(s) to listen on (repeatable).")
+@click.option("--log-level", default="info", show_default=True)
+@_friendly_errors
+def router(listen: tuple[str, ...], log_level: str) -> None:
+    """A Zenoh router for a fleet (multicast scouting off; agents connect to it as clients)."""
+    import signal
+    import threading
+
+    import zenoh
+
+    from mass_fleet.comms.zenoh_config import router_config
+
+    _logging(log_level)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    session = zenoh.open(router_config(list(listen)))
+    click.echo(f"router listening on {', '.join(listen)}", err=True)
+    try:
+        while not stop.wait(0.5):
+            pass
+    finally:
+        session.close()
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

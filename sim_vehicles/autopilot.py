@@ -57,6 +57,8 @@ class Autopilot:
         self.landed_since_us: int | None = None
         self.last_sp_us = -(10**15)
         self.setpoint_count = 0
+        self.last_sp_stamp_ms = -1
+        """time_boot_ms the sender stamped on its latest valid setpoint (a lockstep step can await it)."""
         self.latest_ref: Reference | None = None
         self.guided_stopped = False
         self.takeoff_target_d = 0.0
@@ -331,6 +333,7 @@ class Autopilot:
             return
         self.last_sp_us = t_us
         self.setpoint_count += 1
+        self.last_sp_stamp_ms = int(msg.time_boot_ms)
         self.latest_ref = ref
         b = self.behaviour
         if not self.armed or b not in (Behaviour.EXTERNAL, Behaviour.TAKEOFF):

@@ -82,3 +82,7 @@ def main(count: int, api_port: int, api_bind_port: int, gcs_port: int, gcs_bind_
         pass
     finally:
         server.close()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

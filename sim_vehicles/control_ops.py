@@ -79,7 +79,10 @@ def _dispatch(srv: FleetServer, conn: Connection, req: dict[str, Any]) -> dict[s
         if not isinstance(awaited, list) or not all(isinstance(s, int) and s in srv.by_sysid for s in awaited):
             raise OpError("'await' must be a list of known sysids")
         timeout_s = _number(req, "timeout_s", 2.0)
-        srv._pending_step = (conn, {"dt_us": dt_us}, time.monotonic() + max(0.0, timeout_s),
+        stamp_ms = req.get("await_stamp_ms")
+        if stamp_ms is not None and (isinstance(stamp_ms, bool) or not isinstance(stamp_ms, int)):
+            raise OpError("'await_stamp_ms' must be an integer (a time_boot_ms)")
+        srv._pending_step = (conn, {"dt_us": dt_us, "stamp_ms": stamp_ms}, time.monotonic() + max(0.0, timeout_s),
                              [srv.by_sysid[s] for s in awaited])
         _try_finish_step(srv)
         return None
@@ -90,7 +93,11 @@ def _try_finish_step(srv: FleetServer) -> bool:
     """Run the pending step if its setpoints are in (or it timed out); True when none is pending."""
     assert srv._pending_step is not None
     conn, req, deadline, indices = srv._pending_step
-    missing = [i for i in indices if srv.vehicles[i].ap.setpoint_count <= srv._sp_marks[i]]
+    stamp_ms = req["stamp_ms"]
+    if stamp_ms is None:
+        missing = [i for i in indices if srv.vehicles[i].ap.setpoint_count <= srv._sp_marks[i]]
+    else:  # a setpoint counts only if its sender stamped it with this tick's time (or later)
+        missing = [i for i in indices if srv.vehicles[i].ap.last_sp_stamp_ms < stamp_ms]
     if missing and time.monotonic() < deadline:
         return False
     srv._pending_step = None

@@ -63,7 +63,11 @@ class ZenohBus(Bus):
 
         with self._lock:
             self._check_open()
-            subscriber = self.session.declare_subscriber(key_expr, on_sample)
+            # Called straight from Zenoh's network thread: the default ("indirect") hands every
+            # sample to a Python thread of its own per subscriber, which cost the fleet's
+            # companions a third of their CPU in thread switches. Our callbacks only decode and
+            # store under a lock, so they are safe to run there.
+            subscriber = self.session.declare_subscriber(key_expr, zenoh.handlers.Callback(on_sample, indirect=False))
         return CallbackHandle(subscriber.undeclare)
 
     def declare_token(self, key: str) -> Handle:

@@ -474,13 +474,25 @@ class VehicleClient:
             raise NotConnected(f"no HEARTBEAT from an autopilot on {self.url.text} yet")
         return self.sysid
 
+    setpoint_stamp_ms: Callable[[], int] | None = None
+    """What to stamp setpoints with when the caller gives no ``time_boot_ms`` (default: our uptime).
+    A lockstep companion sets it to ``lambda: 0``, so that only its explicitly stamped per-tick
+    setpoints can satisfy the conductor's wait for this tick's setpoint."""
+
     def _time_boot_ms(self) -> int:
+        if self.setpoint_stamp_ms is not None:
+            return self.setpoint_stamp_ms()
         return int(max(0.0, self.clock() - self._t0) * 1000.0)
 
-    def send_setpoint(self, vel_ned: Sequence[float], accel_ned: Sequence[float], yaw: float | None = None) -> None:
-        """Velocity (m/s) + acceleration feed-forward (m/s^2) in LOCAL_NED; yaw rad or None (keep heading)."""
-        self.send(messages.velocity_accel_setpoint(self._require_sysid(), vel_ned, accel_ned, yaw,
-                                                   self._time_boot_ms()))
+    def send_setpoint(self, vel_ned: Sequence[float], accel_ned: Sequence[float], yaw: float | None = None,
+                      time_boot_ms: int | None = None) -> None:
+        """Velocity (m/s) + acceleration feed-forward (m/s^2) in LOCAL_NED; yaw rad or None (keep heading).
+
+        ``time_boot_ms`` stamps the setpoint (default: our uptime); a lockstep companion stamps it
+        with the telemetry time it answers, so the conductor can tell this tick's setpoint apart.
+        """
+        stamp = self._time_boot_ms() if time_boot_ms is None else int(time_boot_ms)
+        self.send(messages.velocity_accel_setpoint(self._require_sysid(), vel_ned, accel_ned, yaw, stamp))
         self.counters["tx_setpoints"] += 1
 
     def send_velocity(self, vel_ned: Sequence[float], yaw: float | None = None) -> None:
@@ -488,9 +500,10 @@ class VehicleClient:
         self.send(messages.velocity_setpoint(self._require_sysid(), vel_ned, yaw, self._time_boot_ms()))
         self.counters["tx_setpoints"] += 1
 
-    def send_hold(self, yaw: float | None = None) -> None:
+    def send_hold(self, yaw: float | None = None, time_boot_ms: int | None = None) -> None:
         """Zero-velocity setpoint (offboard proof of life that keeps the vehicle in place)."""
-        self.send(messages.hold_setpoint(self._require_sysid(), yaw, self._time_boot_ms()))
+        stamp = self._time_boot_ms() if time_boot_ms is None else int(time_boot_ms)
+        self.send(messages.hold_setpoint(self._require_sysid(), yaw, stamp))
         self.counters["tx_setpoints"] += 1
 
     # ------------------------------------------------------------------ commands (non-blocking)

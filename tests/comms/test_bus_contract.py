@@ -7,7 +7,7 @@ import threading
 import time
 
 import pytest
-from conftest import WAIT_S, Net
+from comms_net import WAIT_S, Net
 
 from mass_fleet.comms import REALTIME_TICK, AgentState, AgentStatus, ClockTick, Disc, Gaussian, WorldTruth
 from mass_fleet.comms import wire

@@ -6,7 +6,7 @@ import random
 import time
 
 import pytest
-from conftest import WAIT_S
+from comms_net import WAIT_S
 
 from mass_fleet.comms import AgentState, DelayedBus, InMemoryBus, LossyBus
 from mass_fleet.comms.memory import key_matches

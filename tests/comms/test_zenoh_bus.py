@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 import pytest
-from conftest import WAIT_S
+from comms_net import WAIT_S
 
 from mass_fleet.comms import AgentState, ZenohBus
 from mass_fleet.comms.zenoh_config import ZenohEndpoint, client_endpoint, free_tcp_endpoint

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import os
 import socket
+
+from mavlink_ports import free_udp_port  # noqa: F401
 import subprocess
 import sys
 import threading
@@ -17,13 +19,6 @@ STARTUP_S = 30.0
 """Upper bound for the stub's `ready` line (it returns as soon as the line is printed)."""
 
 
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that was free a moment ago (bound, then closed)."""
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return int(port)
 
 
 class Stub:

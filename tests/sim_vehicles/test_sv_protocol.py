@@ -315,3 +315,20 @@ def test_that_the_control_channel_answers_errors_without_dying(sim: Harness) -> 
     reply = ctl.call("step", dt_us=1000, **{"await": [1]}, timeout_s=0.05)
     assert reply["ok"] and reply["late"] == [1]
     assert ctl.call("step", dt_us=6500)["time_us"] == 7500  # 4000 + 2500 sub-steps, ends on target
+
+
+def test_that_a_stamped_step_waits_for_a_setpoint_of_this_tick(sim: Harness) -> None:
+    # given a setpoint stamped with an older tick's time, already received
+    c = sim.c
+    c.setpoint(MASK_VEL_ACC, t_ms=5)
+    c.setpoint(MASK_VEL_ACC, t_ms=6)  # drain is not needed: counting is the stub's
+    sim.step(1000)
+    # when a step awaits a setpoint stamped 20 ms
+    reply = sim.ctl.call("step", dt_us=1000, timeout_s=0.05, **{"await": [1], "await_stamp_ms": 20})
+    # then the old ones do not count
+    assert reply["ok"] and reply["late"] == [1]
+    # and one stamped 20 ms does, without waiting for the timeout
+    c.setpoint(MASK_VEL_ACC, t_ms=20)
+    reply = sim.ctl.call("step", dt_us=1000, timeout_s=5.0, **{"await": [1], "await_stamp_ms": 20})
+    assert reply["ok"] and reply["late"] == []
+    assert sim.ctl.call("step", dt_us=1000, **{"await_stamp_ms": "x"})["ok"] is False

@@ -1,0 +1,347 @@
+"""One agent's companion process: bring its vehicle up, fly the law, bring it down.
+
+One thread of our own, one small loop: it waits on the MAVLink socket and on a wake-up pipe that
+the bus pokes from its threads (Zenoh callbacks never touch our state), with deadlines for the
+control tick. The law is the core's, called with this agent's own reading and its neighbours'
+data only.
+
+Lockstep tick k: wait for the world's tick k, the truth at t_k and telemetry stamped with tick
+k's vehicle time; read the sensors; publish this tick's state; wait for every live neighbour's
+tick-k state; compute u; send ``v + u Tc`` with ``u`` as feed-forward, stamped with the telemetry
+time so the conductor knows this tick's setpoint has arrived.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import selectors
+import time
+from dataclasses import dataclass
+from typing import Callable, Literal
+
+import numpy as np
+
+from mass_fleet.agent.neighbours import neighbour_data
+from mass_fleet.agent.phase import AgentPhase
+from mass_fleet.agent.sensor import SimulatedSensors
+from mass_fleet.comms.bus import Bus
+from mass_fleet.comms.messages import AgentState, ClockTick
+from mass_fleet.config import build
+from mass_fleet.config.models import Scenario
+from mass_fleet.core.formation import shrink_step
+from mass_fleet.core.law import AgentMemory, Perception, agent_tick
+from mass_fleet.errors import MassFleetError
+from mass_fleet.mavlink.bringup import BringUp, BringUpConfig, Phase, Shutdown, Status, Target
+from mass_fleet.mavlink.errors import MavlinkError, VehicleLost
+from mass_fleet.mavlink.vehicle import VehicleClient
+
+log = logging.getLogger("mass_fleet.agent")
+ClockMode = Literal["realtime", "lockstep"]
+_STEP_S = 0.05  # bring-up / shutdown machine rate (20 Hz)
+_UNNEEDED_STREAMS = (30, 31, 33, 141, 111, 74, 24, 85)
+"""ATTITUDE, ATTITUDE_QUATERNION, GLOBAL_POSITION_INT, ALTITUDE, TIMESYNC, VFR_HUD, GPS_RAW_INT,
+POSITION_TARGET_LOCAL_NED: PX4 streams them on the onboard link by default; the law needs only
+LOCAL_POSITION_NED (asked at the control rate), and parsing the rest cost the companion more than
+the law itself."""
+
+
+class AgentError(MassFleetError):
+    pass
+
+
+class _Wakeup:
+    """A pipe the bus's threads write to, so the loop's select() returns when data arrives."""
+
+    def __init__(self) -> None:
+        self.r, self.w = os.pipe()
+        os.set_blocking(self.r, False)
+        os.set_blocking(self.w, False)
+
+    def poke(self) -> None:
+        try:
+            os.write(self.w, b"x")
+        except (BlockingIOError, OSError):
+            pass
+
+    def drain(self) -> None:
+        try:
+            while os.read(self.r, 4096):
+                pass
+        except (BlockingIOError, OSError):
+            pass
+
+    def close(self) -> None:
+        for fd in (self.r, self.w):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+@dataclass
+class AgentConfig:
+    agent_id: int
+    vehicle_url: str
+    clock: ClockMode
+    spawn_m: tuple[float, float]
+    """Where the vehicle's LOCAL_NED origin sits in the fleet frame (its spawn point)."""
+    neighbour_timeout_s: float = 2.0
+    ready_timeout_s: float = 120.0
+
+
+class AgentNode:
+    def __init__(self, scenario: Scenario, config: AgentConfig, bus: Bus, fleet: str) -> None:
+        self.s = scenario
+        self.cfg = config
+        self.i = config.agent_id
+        graph = build.scenario_graph(scenario)
+        offsets = build.formation_offsets(scenario)
+        self.slots = [j + 1 for j in graph.neighbours[self.i - 1]]
+        self.offset = offsets[self.i - 1]
+        self.slot_offsets = offsets[[j - 1 for j in self.slots]]
+        self.params = build.law_params(scenario)
+        self.spawn = np.array(config.spawn_m, dtype=float)
+        self.altitude = scenario.fleet.altitude_m
+        self.sensors = SimulatedSensors(scenario.run.seed, self.i, scenario.source.sensor_noise,
+                                        scenario.source.range_beacon, scenario.fleet.sensing_range_m)
+        self.wakeup = _Wakeup()
+        leader = None if self.i == 1 or 1 in self.slots else 1
+        self.bus = bus.agent_endpoint(fleet, self.i, self.slots, leader_id=leader, on_update=self.wakeup.poke)
+        self.client = VehicleClient(config.vehicle_url)
+        if config.clock == "lockstep":
+            self.client.setpoint_stamp_ms = lambda: 0
+        self.selector = selectors.DefaultSelector()
+        self.selector.register(self.wakeup.r, selectors.EVENT_READ)
+        self._mav_registered = False
+        self.phase = AgentPhase.STARTING
+        self._last_status = 0.0
+        self.memory = AgentMemory.zeros()
+        self.scale = 1.0
+        self.shrink_target = 1.0
+        self.seq = 0
+        self.ticks = 0
+        self.degraded_ticks = 0
+        self.timing = {"inputs": 0.0, "sense_publish": 0.0, "neighbours": 0.0, "law_send": 0.0}
+        """Wall seconds spent per part of the run's ticks (logged at the end: where latency goes)."""
+
+    # ------------------------------------------------------------------ plumbing
+
+    def _set_phase(self, phase: AgentPhase, text: str = "") -> None:
+        if phase != self.phase or text:
+            log.info("agent %d: %s %s", self.i, phase.label, text)
+        self.phase = phase
+        self.bus.publish_status(int(phase), text[:200])
+        self._last_status = time.monotonic()
+
+    def _wait(self, until: Callable[[], bool], timeout_s: float, what: str) -> None:
+        """Serve the MAVLink socket and the bus until ``until()`` holds; raise after ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self.client.poll()
+            self.client.check_alive()
+            if until():
+                return
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise AgentError(f"agent {self.i}: timed out after {timeout_s:.1f} s waiting for {what}")
+            self._select(min(left, 0.1))
+
+    def _select(self, timeout_s: float) -> None:
+        fd = self.client.fileno()
+        if fd >= 0 and not self._mav_registered:
+            self.selector.register(fd, selectors.EVENT_READ)
+            self._mav_registered = True
+        for key, _ in self.selector.select(timeout_s):
+            if key.fd == self.wakeup.r:
+                self.wakeup.drain()
+
+    def _on_status(self, status: Status) -> None:
+        mapped = AgentPhase.named(status.phase.name) if status.phase.name in AgentPhase.__members__ else self.phase
+        self._set_phase(mapped, status.text if status.retry else "")
+
+    def _run_machine(self, machine: BringUp | Shutdown, done: Callable[[], bool], timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        next_step = time.monotonic()
+        while not done():
+            now = time.monotonic()
+            if now >= next_step:
+                machine.step(now)
+                next_step += _STEP_S
+            if now > deadline:
+                raise AgentError(f"agent {self.i}: {machine.phase.name.lower()} did not finish within {timeout_s:.0f} s")
+            self._select(max(0.0, min(next_step - time.monotonic(), 0.05)))
+
+    # ------------------------------------------------------------------ phases
+
+    def bring_up(self) -> None:
+        config = BringUpConfig(position_rate_hz=self.s.run.control_rate_hz,
+                               extra_intervals_hz=tuple((m, -1.0) for m in _UNNEEDED_STREAMS),
+                               xy_vel_max_m_s=self.s.fleet.limits.speed_max_m_s,
+                               acc_hor_max_m_s2=self.s.fleet.limits.accel_max_m_s2)
+        self.machine = BringUp(self.client, Target(self.altitude, 0.0, 0.0), config, self._on_status)
+        self._set_phase(AgentPhase.CONNECT)
+        self._run_machine(self.machine, lambda: self.machine.ready, self.cfg.ready_timeout_s)
+        self._set_phase(AgentPhase.READY)
+
+    def hold_until_release(self) -> ClockTick:
+        """READY: keep the vehicle in place (streaming) until the world releases the fleet."""
+        last_answered = None
+        deadline = time.monotonic() + self.cfg.ready_timeout_s
+        next_hold = time.monotonic()
+        while True:
+            self.client.poll()
+            self.client.check_alive()
+            tick = self.bus.latest_tick()
+            if tick is not None and tick.released:
+                return tick
+            now = time.monotonic()
+            if self.cfg.clock == "lockstep":
+                # one hold per pre-release tick, stamped with that tick's time: never mistaken for a law setpoint
+                if tick is not None and tick.vehicle_time_s != last_answered:
+                    self.client.send_hold(time_boot_ms=int(round(tick.vehicle_time_s * 1e6)) // 1000 - 1)
+                    last_answered = tick.vehicle_time_s
+            elif now >= next_hold:
+                self.client.send_hold()
+                next_hold = now + _STEP_S
+            if now - self._last_status > 1.0:
+                self._set_phase(AgentPhase.READY)
+            if now > deadline:
+                raise AgentError(f"agent {self.i}: not released within {self.cfg.ready_timeout_s:.0f} s")
+            self._select(0.02)
+
+    def _position(self) -> tuple[np.ndarray, np.ndarray, float]:
+        p = self.client.position
+        assert p is not None
+        pos = self.spawn + np.array([p.north_m, p.east_m])
+        return pos, np.array([p.vn_m_s, p.ve_m_s]), p.down_m
+
+    def _leader_scale(self, tick: int | None) -> float:
+        if self.i == 1:
+            return self.scale
+        r = self.bus.snapshot().get(1) if 1 in self.slots else self.bus.leader()
+        if r is not None and (tick is None or r.state.tick == tick):
+            self.scale = r.state.scale
+        return self.scale
+
+    def _control(self, t_s: float, tick: int | None, stamp_ms: int | None, now_s: float | None = None) -> None:
+        """One tick of the law from the current telemetry and truth; sends the setpoint."""
+        t_a = time.monotonic()
+        pos, vel, down = self._position()
+        truth = self.bus.latest_truth()
+        assert truth is not None
+        reading = self.sensors.read(truth, pos)
+        if self.i == 1:
+            p = self.params
+            self.scale, self.shrink_target = shrink_step(self.scale, self.shrink_target, reading.nearest_edge_m,
+                                                         p.shrink_zeta, p.shrink_d0_m, p.shrink_hysteresis_m,
+                                                         p.shrink_rate_per_s, p.period_s)
+        e = self.memory.consensus_error
+        self.bus.publish_state(AgentState(
+            agent_id=self.i, seq=self.seq & 0xFFFFFFFF, tick=-1 if tick is None else tick, t_s=t_s,
+            pos_m=(float(pos[0]), float(pos[1])), vel_m_s=(float(vel[0]), float(vel[1])), psi=float(reading.psi),
+            consensus_error=(float(e[0]), float(e[1])), scale=self.scale, phase=int(AgentPhase.RUN),
+        ))
+        self.seq += 1
+        t_b = time.monotonic()
+        if tick is not None:
+            missing = self.bus.wait_neighbours_at(tick, self.cfg.neighbour_timeout_s)
+            if self.i != 1 and 1 not in self.slots:
+                self.bus.wait(lambda _s: (r := self.bus.leader()) is not None and r.state.tick >= tick, self.cfg.neighbour_timeout_s)
+            nbrs = neighbour_data(self.slots, self.slot_offsets, self.bus.snapshot(), t_s, tick=tick)
+        else:
+            missing = frozenset()
+            nbrs = neighbour_data(self.slots, self.slot_offsets, self.bus.snapshot(), t_s,
+                                  now_s=now_s, max_age_s=self.s.fleet.max_age_s)
+        scale = self._leader_scale(tick)
+        t_c = time.monotonic()
+        me = Perception(pos, vel, reading.psi, reading.source_range_m, reading.obstacle_centres_m,
+                        reading.obstacle_radii_m, reading.perceived)
+        out = agent_tick(me, self.offset, nbrs, self.memory, scale, self.params)
+        self.memory = out.memory
+        live = int(nbrs.valid.sum())
+        if live < 2 or missing:
+            self.degraded_ticks += 1
+            if time.monotonic() - self._last_status > 1.0:
+                self._set_phase(AgentPhase.RUN, f"{live} of {len(self.slots)} neighbours"
+                                + ("; too few for a gradient, holding the last estimate" if live < 2 else ""))
+        u = out.accel_m_s2
+        tc = self.params.period_s
+        vz = max(-1.0, min(1.0, 1.0 * (-self.altitude - down)))  # altitude is the vehicle's, a gentle P
+        self.client.send_setpoint((vel[0] + u[0] * tc, vel[1] + u[1] * tc, vz), (u[0], u[1], 0.0), time_boot_ms=stamp_ms)
+        self.ticks += 1
+        t_d = time.monotonic()
+        self.timing["sense_publish"] += t_b - t_a
+        self.timing["neighbours"] += t_c - t_b
+        self.timing["law_send"] += t_d - t_c
+
+    def run_lockstep(self, first: ClockTick) -> None:
+        tick = first
+        period_us = int(round(self.params.period_s * 1e6))
+        while not tick.finished:
+            k = tick.tick
+            stamp_ms = int(round(tick.vehicle_time_s * 1e6)) // 1000
+            t_wait = time.monotonic()
+            self._wait(lambda: (p := self.client.position) is not None and p.time_boot_ms >= stamp_ms
+                       and (t := self.bus.latest_truth()) is not None and abs(t.t_s - tick.t_s) < 1e-9,
+                       self.cfg.neighbour_timeout_s * 5, f"telemetry and truth of tick {k}")
+            self.timing["inputs"] += time.monotonic() - t_wait
+            self._control(tick.t_s, k, stamp_ms)
+            self._wait(lambda: (t := self.bus.latest_tick()) is not None and (t.tick > k or t.finished),
+                       self.cfg.neighbour_timeout_s * 5, f"tick {k + 1}")
+            tick = self.bus.latest_tick()  # type: ignore[assignment]
+            _ = period_us
+
+    def run_realtime(self, first: ClockTick) -> None:
+        release = time.monotonic() - first.t_s
+        period = self.params.period_s
+        k = 0
+        while True:
+            deadline = release + k * period
+            while (left := deadline - time.monotonic()) > 0:
+                self.client.poll()
+                self._select(left)
+            self.client.poll()
+            self.client.check_alive()
+            tick = self.bus.latest_tick()
+            if tick is not None and tick.finished:
+                return
+            now = time.monotonic()
+            self._control(now - release, None, None, now_s=now)
+            k = max(k + 1, int((time.monotonic() - release) / period) + 1)  # skip ticks we were late for
+
+    def bring_down(self) -> None:
+        self._set_phase(AgentPhase.HOLD)
+        machine = Shutdown(self.client, BringUpConfig(), self._on_status)
+        self._run_machine(machine, lambda: machine.phase in (Phase.DISARMED, Phase.FAILED), 90.0)
+        if machine.phase is Phase.FAILED:
+            raise AgentError(f"agent {self.i}: landing failed: {machine.error}")
+        self._set_phase(AgentPhase.DONE)
+
+    def run(self) -> None:
+        try:
+            self.bring_up()
+            first = self.hold_until_release()
+            self._set_phase(AgentPhase.RUN)
+            if self.cfg.clock == "lockstep":
+                self.run_lockstep(first)
+            else:
+                self.run_realtime(first)
+            log.info("agent %d: run over after %d ticks (%d with missing neighbours); ms per tick: %s", self.i, self.ticks,
+                     self.degraded_ticks, {k: round(1e3 * v / max(self.ticks, 1), 3) for k, v in self.timing.items()})
+            self.bring_down()
+        except (MavlinkError, AgentError) as exc:
+            text = f"vehicle lost: {exc}" if isinstance(exc, VehicleLost) else str(exc)
+            self._set_phase(AgentPhase.FAILED, text)
+            raise AgentError(text) from None
+
+    def close(self) -> None:
+        for closer in (self.bus.close, self.client.close, self.selector.close, self.wakeup.close):
+            try:
+                closer()
+            except Exception:  # noqa: BLE001 - closing must never raise
+                pass
+
+
+_ = math

@@ -1,0 +1,115 @@
+"""What one fleet run is: ports, fleet id, paths, and the command line of every child.
+
+Pure: nothing here opens a socket or starts a process. :class:`FleetCommands` turns a
+:class:`FleetPlan` into argv lists; the supervisor takes it as an injected factory, so tests can
+swap any child for a small fake script while the rest of the run stays real.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from mass_fleet.config.models import Scenario
+
+FleetClock = Literal["realtime", "lockstep"]
+
+SIM_CLOCK: dict[str, str] = {"realtime": "realtime", "lockstep": "external"}
+"""``sim-vehicles --clock`` for each fleet clock: in lockstep the world steps the vehicles."""
+
+
+@dataclass(frozen=True)
+class FleetPlan:
+    """Everything the children's command lines are built from."""
+
+    fleet: str
+    zenoh_endpoint: str
+    """``tcp/127.0.0.1:PORT`` of the supervisor's in-process router."""
+    clock: FleetClock
+    scenario_path: Path
+    overrides: tuple[str, ...]
+    agent_count: int
+    spawns_m: tuple[tuple[float, float], ...]
+    """Spawn (north, east) of agent i+1's vehicle, metres from home = the scenario origin."""
+    api_base_port: int
+    """Vehicle of agent i streams to ``127.0.0.1:(api_base_port + i - 1)``, where agent i listens."""
+    out_dir: Path
+    python: str = sys.executable
+
+    def vehicle_url(self, agent_id: int) -> str:
+        """The MAVLink URL agent ``agent_id`` (1-based) listens on."""
+        return f"udpin://127.0.0.1:{self.api_base_port + agent_id - 1}"
+
+    @property
+    def log_dir(self) -> Path:
+        return self.out_dir / "logs"
+
+    @property
+    def tlog_dir(self) -> Path:
+        return self.out_dir / "tlogs"
+
+    @property
+    def truth_log(self) -> Path:
+        return self.out_dir / "truth.csv"
+
+    @property
+    def world_json(self) -> Path:
+        return self.out_dir / "world.json"
+
+
+def spawn_positions(scenario: Scenario) -> tuple[tuple[float, float], ...]:
+    """Agent i's vehicle spawns (on the ground) under its release point ``start_m + formation_m[i]``."""
+    cn, ce = scenario.fleet.start_m
+    return tuple((cn + dn, ce + de) for dn, de in scenario.fleet.formation_m)
+
+
+SIM_VEHICLES_MAIN = ("-m", "sim_vehicles")
+"""How the vehicles process is started: ``python -m sim_vehicles`` (the ``sim-vehicles`` command)."""
+
+
+def _pair(value: tuple[float, float]) -> str:
+    return f"{value[0]:g},{value[1]:g}"
+
+
+def _set_args(overrides: Sequence[str]) -> list[str]:
+    return [arg for override in overrides for arg in ("--set", override)]
+
+
+class FleetCommands:
+    """The real children: ``sim_vehicles.cli``, ``mass_fleet.cli world`` and ``mass_fleet.cli agent``.
+
+    Every command starts with this interpreter, never via PATH: ``[python, "-m", "mass_fleet.cli", ...]``
+    and ``[python, *SIM_VEHICLES_MAIN, ...]``. Values that may be
+    negative are passed as ``--opt=value`` so that click does not read them as options.
+    """
+
+    def sim_vehicles(self, plan: FleetPlan) -> list[str]:
+        return [
+            plan.python, *SIM_VEHICLES_MAIN,
+            "--count", str(plan.agent_count),
+            "--api-port", str(plan.api_base_port), "--api-bind-port", "0",
+            "--gcs-port", "0", "--sysid-base", "1",
+            *[f"--start={_pair(s)}" for s in plan.spawns_m],
+            "--clock", SIM_CLOCK[plan.clock], "--control-port", "0",
+            "--tlog", str(plan.tlog_dir), "--truth-log", str(plan.truth_log),
+        ]
+
+    def world(self, plan: FleetPlan, vehicles_control: str) -> list[str]:
+        return [
+            plan.python, "-m", "mass_fleet.cli", "world", str(plan.scenario_path),
+            "--fleet", plan.fleet, "--zenoh", plan.zenoh_endpoint, "--clock", plan.clock,
+            "--vehicles-control", vehicles_control, "--out", str(plan.out_dir),
+            *_set_args(plan.overrides),
+        ]
+
+    def agent(self, plan: FleetPlan, agent_id: int) -> list[str]:
+        return [
+            plan.python, "-m", "mass_fleet.cli", "agent", str(plan.scenario_path),
+            "--id", str(agent_id), "--fleet", plan.fleet, "--zenoh", plan.zenoh_endpoint,
+            "--vehicle", plan.vehicle_url(agent_id), "--clock", plan.clock,
+            f"--spawn={_pair(plan.spawns_m[agent_id - 1])}",
+            *_set_args(plan.overrides),
+        ]

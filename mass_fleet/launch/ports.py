@@ -1,0 +1,90 @@
+"""Free ports on 127.0.0.1 and fleet ids, so that two fleets on one machine never collide.
+
+Ports are found by binding (port 0 for one port, a random base for a block) and the sockets are
+*held* in a :class:`PortReservation` until just before the child that needs the port starts. While
+one supervisor holds a block, another supervisor's probe of the same ports fails and it moves on,
+so concurrent ``mass-fleet up`` runs get disjoint blocks. Blocks are drawn below the Linux ephemeral
+range (32768-60999) so that the kernel never hands one of them to a ``:0`` bind in between.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import random
+import socket
+from dataclasses import dataclass, field
+
+from mass_fleet.launch.errors import PortAllocationError
+
+HOST = "127.0.0.1"
+BLOCK_RANGE = (20000, 32000)
+"""Where contiguous UDP blocks are drawn from (below the ephemeral range)."""
+
+_fleet_counter = itertools.count()
+
+
+def new_fleet_id() -> str:
+    """A fleet id unique on this machine while the process lives: ``f<pid>``, then ``f<pid>-<k>``."""
+    k = next(_fleet_counter)
+    return f"f{os.getpid()}" if k == 0 else f"f{os.getpid()}-{k}"
+
+
+@dataclass
+class PortReservation:
+    """Ports bound on 127.0.0.1 and held until :meth:`release` (idempotent)."""
+
+    ports: tuple[int, ...]
+    _sockets: list[socket.socket] = field(default_factory=list, repr=False)
+
+    @property
+    def base(self) -> int:
+        """First port of the block."""
+        return self.ports[0]
+
+    def release(self) -> None:
+        """Close the held sockets so a child can bind the ports."""
+        sockets, self._sockets = self._sockets, []
+        for sock in sockets:
+            sock.close()
+
+    def __enter__(self) -> PortReservation:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    """A port that was free a moment ago (bind to 0, release); ``kind`` is SOCK_STREAM or SOCK_DGRAM."""
+    with socket.socket(socket.AF_INET, kind) as sock:
+        sock.bind((HOST, 0))
+        port: int = sock.getsockname()[1]
+    return port
+
+
+def reserve_udp_block(count: int, *, attempts: int = 200, rng: random.Random | None = None) -> PortReservation:
+    """Bind ``count`` contiguous UDP ports on 127.0.0.1 and hold them.
+
+    Raises :class:`PortAllocationError` after ``attempts`` random bases were all partly taken.
+    """
+    if count < 1:
+        raise ValueError(f"count must be at least 1 (got {count})")
+    rng = rng or random.Random()
+    low, high = BLOCK_RANGE
+    if count > high - low:
+        raise PortAllocationError(f"no block of {count} UDP ports fits in {low}-{high}")
+    for _ in range(attempts):
+        base = rng.randint(low, high - count)
+        held: list[socket.socket] = []
+        try:
+            for port in range(base, base + count):
+                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                held.append(sock)
+                sock.bind((HOST, port))
+        except OSError:
+            for sock in held:
+                sock.close()
+            continue
+        return PortReservation(tuple(range(base, base + count)), held)
+    raise PortAllocationError(f"no block of {count} free UDP ports in {low}-{high} after {attempts} tries")

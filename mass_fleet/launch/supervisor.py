@@ -1,0 +1,407 @@
+"""``mass-fleet up``: start every process of one fleet on this machine, watch it, end it, record it.
+
+Order of bring-up: the Zenoh router (in this process) and the supervisor endpoint on it;
+``sim-vehicles`` (waits for its ``ready`` line and reads its ``control HOST:PORT`` line); the world;
+one companion per agent. Then the run is watched until the world exits 0 (normal end: the agents
+get ``drain_timeout_s`` to land and exit by themselves), any child fails (exits non-zero, or
+sim-vehicles exits at all), the agents do not all come alive on Zenoh in time, or Ctrl-C/SIGTERM.
+Whatever happens, every child is stopped (agents and world, then sim-vehicles: SIGTERM, SIGKILL
+after ``grace_s``), the router is closed and ``<out>/run.json`` is written. Nothing a child wrote
+is ever deleted, and an out dir that is not empty is refused rather than overwritten.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import datetime as dt
+import json
+import logging
+import os
+import re
+import signal
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from rich.console import Console
+from rich.live import Live
+
+from mass_fleet.config.loader import load_scenario
+from mass_fleet.launch.errors import ChildError, LaunchError
+from mass_fleet.launch.plan import FleetClock, FleetCommands, FleetPlan, spawn_positions
+from mass_fleet.launch.ports import new_fleet_id, reserve_udp_block
+from mass_fleet.launch.processes import Child, ChildRecord, ProcessRunner
+from mass_fleet.launch.progress import FleetView, plain_line, render_table
+
+_log = logging.getLogger(__name__)
+
+RUN_SCHEMA = "mass-fleet/run/1"
+READY_RE = r"^ready\b"
+"""sim-vehicles' last startup line."""
+CONTROL_RE = r"^control (?P<host>[0-9.]+):(?P<port>\d+)\s*$"
+STOP_ORDER = (("agent", "world"), ("sim-vehicles",))
+"""Stop companions and world together first, then the vehicles (which then flush their logs)."""
+
+Outcome = Literal["completed", "failed", "interrupted"]
+
+
+@dataclass(frozen=True)
+class FleetOptions:
+    """Timeouts and display of one run (all in wall-clock seconds)."""
+
+    ready_timeout_s: float = 30.0
+    """sim-vehicles must print ``ready`` within this."""
+    alive_timeout_s: float | None = 120.0
+    """Every agent's Zenoh liveliness token must appear within this after the agents start; None = no check."""
+    drain_timeout_s: float = 30.0
+    """After the world exits 0, agents still running after this are stopped (not a failure)."""
+    grace_s: float = 5.0
+    """SIGTERM to SIGKILL."""
+    run_timeout_s: float | None = None
+    """Fail the run after this; None = 10 x the scenario's duration + 300 s."""
+    progress_period_s: float = 5.0
+    """Period of the plain progress line when the console is not a terminal."""
+    echo: bool = False
+    """Also print every child's output, prefixed ``[name]``."""
+    handle_signals: bool = True
+    """Turn SIGINT/SIGTERM into an orderly stop (only possible in the main thread)."""
+
+
+@dataclass
+class FleetOutcome:
+    """How a run ended; the same facts as run.json."""
+
+    outcome: Outcome
+    fleet: str
+    out_dir: Path
+    processes: list[ChildRecord]
+    failed_process: str | None = None
+    error: str | None = None
+    last_lines: list[str] = field(default_factory=list)
+    """End of the failed process's output."""
+
+    @property
+    def run_json(self) -> Path:
+        return self.out_dir / "run.json"
+
+    @property
+    def world_json(self) -> Path | None:
+        path = self.out_dir / "world.json"
+        return path if path.exists() else None
+
+    @property
+    def exit_code(self) -> int:
+        """0 completed, 1 failed, 130 interrupted (for the command line)."""
+        return {"completed": 0, "failed": 1, "interrupted": 130}[self.outcome]
+
+
+class _Interrupted(Exception):
+    pass
+
+
+def run_fleet(scenario_path: str | Path, overrides: Sequence[str], clock: FleetClock, out_dir: str | Path, *,
+              options: FleetOptions | None = None, commands: FleetCommands | None = None,
+              console: Console | None = None) -> FleetOutcome:
+    """Run one fleet to its end in a fresh event loop; see :func:`run_fleet_async`."""
+    return asyncio.run(run_fleet_async(scenario_path, overrides, clock, out_dir, options=options,
+                                       commands=commands, console=console))
+
+
+async def run_fleet_async(scenario_path: str | Path, overrides: Sequence[str], clock: FleetClock,
+                          out_dir: str | Path, *, options: FleetOptions | None = None,
+                          commands: FleetCommands | None = None, console: Console | None = None) -> FleetOutcome:
+    """Start, watch and end one fleet; returns its :class:`FleetOutcome` (also in ``out_dir/run.json``).
+
+    Raises :class:`~mass_fleet.errors.ConfigError` for a bad scenario and
+    :class:`~mass_fleet.launch.errors.LaunchError` for an unusable ``out_dir``, both before anything
+    starts; every later failure is reported in the outcome instead.
+    """
+    if clock not in ("realtime", "lockstep"):
+        raise LaunchError(f"clock {clock!r} must be realtime or lockstep")
+    scenario = load_scenario(scenario_path, overrides)
+    out = prepare_out_dir(Path(out_dir))
+    run = _FleetRun(Path(scenario_path).absolute(), tuple(overrides), clock, out, scenario.fleet.agent_count,
+                    spawn_positions(scenario), scenario.run.duration_s, scenario.name,
+                    options or FleetOptions(), commands or FleetCommands(), console or Console())
+    return await run.run()
+
+
+def prepare_out_dir(out_dir: Path) -> Path:
+    """Create ``out_dir`` (+ logs/, tlogs/); refuse one that already holds files."""
+    if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
+        raise LaunchError(f"{out_dir} is not an empty directory; refusing to overwrite an earlier run")
+    for sub in ("logs", "tlogs"):
+        (out_dir / sub).mkdir(parents=True, exist_ok=True)
+    return out_dir
+
+
+class _FleetRun:
+    def __init__(self, scenario_path: Path, overrides: tuple[str, ...], clock: FleetClock, out_dir: Path,
+                 agent_count: int, spawns: tuple[tuple[float, float], ...], duration_s: float, name: str,
+                 options: FleetOptions, commands: FleetCommands, console: Console) -> None:
+        self.scenario_path, self.overrides, self.clock, self.out_dir = scenario_path, overrides, clock, out_dir
+        self.agent_count, self.spawns, self.duration_s, self.name = agent_count, spawns, duration_s, name
+        self.options, self.commands, self.console = options, commands, console
+        self.fleet = new_fleet_id()
+        self.t0 = time.monotonic()
+        self.started_at = _now_iso()
+        self.endpoint: str | None = None
+        self.vehicles_control: str | None = None
+        self.api_base_port: int | None = None
+        self.plan: FleetPlan | None = None
+        self.outcome: Outcome | None = None
+        self.failed_process: str | None = None
+        self.error: str | None = None
+        self.last_lines: list[str] = []
+        self.notes: list[str] = []
+        self.interrupted = asyncio.Event()
+        self.signal_name: str | None = None
+        self.runner = ProcessRunner(out_dir / "logs", echo=self._echo if options.echo else None, t0=self.t0)
+        self.bus: Any = None
+        self.view: FleetView | None = None
+        self.live: Live | None = None
+
+    # -- the run ------------------------------------------------------------------------------
+    async def run(self) -> FleetOutcome:
+        installed = self._install_signals()
+        try:
+            try:
+                await self._open_bus()
+                await self._race(self._bring_up())
+                await self._watch()
+            except _Interrupted:
+                self._finish("interrupted", error=f"stopped by {self.signal_name or 'request'}")
+            except ChildError as exc:
+                self._finish("failed", exc.name, str(exc), exc.last_lines)
+            except LaunchError as exc:
+                self._finish("failed", error=str(exc))
+            except (KeyboardInterrupt, asyncio.CancelledError):
+                self._finish("interrupted", error="supervisor cancelled")
+                raise
+            except BaseException as exc:
+                self._finish("failed", error=f"supervisor error: {exc!r}")
+                raise
+        finally:
+            try:
+                await asyncio.shield(self._shutdown())
+            finally:
+                self.runner.kill_all_now()  # no-op for children already gone
+                self._remove_signals(installed)
+                self._write_run_json()
+        assert self.outcome is not None
+        return FleetOutcome(self.outcome, self.fleet, self.out_dir, self.runner.records, self.failed_process,
+                            self.error, self.last_lines)
+
+    async def _open_bus(self) -> None:
+        """The in-process router, and the supervisor's endpoint over that same session."""
+        from mass_fleet.comms.zenoh_bus import ZenohBus
+
+        self.endpoint, router = await asyncio.to_thread(_open_router)
+        self.bus = ZenohBus(router)
+        self.view = FleetView(self.bus, self.fleet, self.agent_count)
+
+    async def _bring_up(self) -> None:
+        assert self.endpoint is not None
+        with reserve_udp_block(self.agent_count) as api_block:
+            self.api_base_port = api_block.base
+            self.plan = FleetPlan(self.fleet, self.endpoint, self.clock, self.scenario_path, self.overrides,
+                                  self.agent_count, self.spawns, api_block.base, self.out_dir)
+            self._write_run_json()
+            sim = await self._start("sim-vehicles", "sim-vehicles", self.commands.sim_vehicles(self.plan))
+            await sim.wait_for_line(READY_RE, self.options.ready_timeout_s)
+            self.vehicles_control = parse_control(sim)
+            await self._start("world", "world", self.commands.world(self.plan, self.vehicles_control))
+            api_block.release()  # the agents bind these ports now
+            for agent_id in range(1, self.agent_count + 1):
+                await self._start(f"agent-{agent_id}", "agent", self.commands.agent(self.plan, agent_id),
+                                  agent_id=agent_id)
+
+    async def _start(self, name: str, role: str, argv: list[str], agent_id: int | None = None) -> Child:
+        child = await self.runner.start(name, role, argv, agent_id=agent_id)
+        _log.info("started %s pid %d: %s", name, child.pid, " ".join(argv))
+        self._write_run_json()
+        return child
+
+    async def _watch(self) -> None:
+        opts = self.options
+        now = time.monotonic()
+        alive_deadline = None if opts.alive_timeout_s is None else now + opts.alive_timeout_s
+        run_timeout = opts.run_timeout_s if opts.run_timeout_s is not None else 10 * self.duration_s + 300
+        run_deadline = now + run_timeout
+        drain_deadline: float | None = None
+        terminal = self.console.is_terminal
+        refresh_s = 0.5 if terminal else opts.progress_period_s
+        next_line = now + refresh_s
+        get_exit = asyncio.create_task(self.runner.exits.get())
+        interrupt = asyncio.create_task(self.interrupted.wait())
+        live = Live(console=self.console, auto_refresh=False, transient=False) if terminal else None
+        with live if live is not None else contextlib.nullcontext():
+            self.live = live
+            try:
+                while True:
+                    wake = min(d for d in (next_line, run_deadline, alive_deadline, drain_deadline) if d is not None)
+                    await asyncio.wait({get_exit, interrupt}, timeout=max(0.0, wake - time.monotonic()),
+                                       return_when=asyncio.FIRST_COMPLETED)
+                    if interrupt.done():
+                        raise _Interrupted
+                    if get_exit.done():
+                        exited = [get_exit.result()]
+                        while not self.runner.exits.empty():
+                            exited.append(self.runner.exits.get_nowait())
+                        for child in exited:
+                            if self._on_exit(child) and drain_deadline is None:
+                                drain_deadline = time.monotonic() + opts.drain_timeout_s
+                        get_exit = asyncio.create_task(self.runner.exits.get())
+                    if self.outcome is not None:
+                        return
+                    now = time.monotonic()
+                    agents_left = [c for c in self.runner.running() if c.record.role == "agent"]
+                    if drain_deadline is not None and (not agents_left or now >= drain_deadline):
+                        if agents_left:
+                            self.notes.append(f"agents still running {opts.drain_timeout_s:g} s after the world "
+                                              f"ended were stopped: {', '.join(c.name for c in agents_left)}")
+                        self._finish("completed")
+                        return
+                    if alive_deadline is not None and self.view is not None:
+                        alive = self.view.endpoint.alive_agents()
+                        missing = sorted(set(range(1, self.agent_count + 1)) - alive)
+                        if not missing:
+                            alive_deadline = None
+                        elif now >= alive_deadline and drain_deadline is None:
+                            raise LaunchError(f"agents {missing} not alive on Zenoh after {opts.alive_timeout_s:g} s")
+                    if now >= run_deadline:
+                        raise LaunchError(f"run not over after {run_timeout:g} s")
+                    if now >= next_line:
+                        self._show(final=False)
+                        next_line = now + refresh_s
+            finally:
+                self._show(final=True)
+                self.live = None
+                for task in (get_exit, interrupt):
+                    task.cancel()
+
+    def _on_exit(self, child: Child) -> bool:
+        """Judge one child's exit; True if it was the world ending the run normally."""
+        code, role = child.record.exit_code, child.record.role
+        _log.info("%s exited with code %s", child.name, code)
+        self._write_run_json()
+        if self.outcome is not None or child.record.stopped_by_supervisor:
+            return False
+        if role == "world" and code == 0:
+            return True
+        if code != 0 or role == "sim-vehicles":
+            self._finish("failed", child.name, f"{child.name} exited with code {code}", child.last_lines())
+        return False
+
+    async def _shutdown(self) -> None:
+        try:
+            await self.runner.stop_all(self.options.grace_s, STOP_ORDER)
+        finally:
+            if self.view is not None:
+                self.view.close()
+            if self.bus is not None:
+                await asyncio.to_thread(self.bus.close)
+
+    # -- helpers ------------------------------------------------------------------------------
+    async def _race(self, coro: Any) -> None:
+        """Run ``coro`` unless an interrupt comes first (then cancel it and raise _Interrupted)."""
+        task = asyncio.ensure_future(coro)
+        interrupt = asyncio.create_task(self.interrupted.wait())
+        try:
+            await asyncio.wait({task, interrupt}, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            interrupt.cancel()
+        if not task.done():
+            task.cancel()
+            with contextlib.suppress(BaseException):
+                await task
+            raise _Interrupted
+        task.result()
+
+    def _finish(self, outcome: Outcome, failed: str | None = None, error: str | None = None,
+                last_lines: Sequence[str] = ()) -> None:
+        if self.outcome is None:
+            self.outcome, self.failed_process, self.error, self.last_lines = outcome, failed, error, list(last_lines)
+
+    def _install_signals(self) -> list[int]:
+        if not self.options.handle_signals:
+            return []
+        loop = asyncio.get_running_loop()
+        installed = []
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                loop.add_signal_handler(sig, self._on_signal, sig)
+            except (ValueError, RuntimeError, NotImplementedError):
+                continue
+            installed.append(sig)
+        return installed
+
+    def _remove_signals(self, installed: list[int]) -> None:
+        loop = asyncio.get_running_loop()
+        for sig in installed:
+            loop.remove_signal_handler(sig)
+
+    def _on_signal(self, sig: int) -> None:
+        self.signal_name = self.signal_name or signal.Signals(sig).name
+        self.interrupted.set()
+
+    def _echo(self, name: str, line: str) -> None:
+        self.console.print(f"[{name}] {line}", markup=False, highlight=False, soft_wrap=True)
+
+    def _show(self, *, final: bool) -> None:
+        if self.view is None:
+            return
+        snap = self.view.snapshot(time.monotonic() - self.t0, len(self.runner.running()),
+                                  len(self.runner.children))
+        if self.live is not None:
+            self.live.update(render_table(snap, f"{self.name} · fleet {self.fleet} · {self.clock}"), refresh=True)
+        else:
+            self.console.print(plain_line(snap), markup=False, highlight=False, soft_wrap=True)
+
+    def _write_run_json(self) -> None:
+        document = {
+            "schema": RUN_SCHEMA, "fleet": self.fleet, "zenoh_endpoint": self.endpoint, "clock": self.clock,
+            "scenario": str(self.scenario_path), "scenario_name": self.name, "overrides": list(self.overrides),
+            "agent_count": self.agent_count, "api_base_port": self.api_base_port,
+            "vehicles_control": self.vehicles_control, "supervisor_pid": os.getpid(),
+            "started_at": self.started_at, "ended_at": _now_iso() if self.outcome is not None else None,
+            "processes": [record.to_json() for record in self.runner.records],
+            "outcome": self.outcome or "running", "failed_process": self.failed_process, "error": self.error,
+            "last_lines": self.last_lines, "notes": self.notes,
+        }
+        path = self.out_dir / "run.json"
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
+        tmp.replace(path)
+
+
+def parse_control(sim: Child) -> str:
+    """``HOST:PORT`` of sim-vehicles' control channel, from its startup lines."""
+    for line in sim.lines():
+        match = re.match(CONTROL_RE, line)
+        if match:
+            return f"{match['host']}:{match['port']}"
+    raise ChildError(sim.name, "printed ready but no 'control HOST:PORT' line", sim.last_lines())
+
+
+def _open_router(attempts: int = 5) -> tuple[str, Any]:
+    """Open the in-process Zenoh router on a free loopback port (retrying if the port got taken)."""
+    import zenoh
+
+    from mass_fleet.comms.zenoh_config import free_tcp_endpoint, router_config
+
+    last: Exception | None = None
+    for _ in range(attempts):
+        endpoint = free_tcp_endpoint()
+        try:
+            return endpoint, zenoh.open(router_config([endpoint]))
+        except zenoh.ZError as exc:
+            last = exc
+    raise LaunchError(f"cannot open the zenoh router on 127.0.0.1: {last}")
+
+
+def _now_iso() -> str:
+    return dt.datetime.now(dt.timezone.utc).isoformat(timespec="milliseconds")

@@ -1,0 +1,266 @@
+"""The world process: publishes ground truth and the clock, releases the fleet, ends the run.
+
+Lockstep (``--clock lockstep``), one tick k -> k+1 of period Tc (DESIGN.md, "One lockstep tick"):
+1. publish the truth at t_k and ClockTick(k, t_k, vehicle_time);
+2. each companion, holding telemetry stamped with that vehicle time, senses, publishes its tick-k
+   state, waits for its neighbours' tick-k states, runs the law and sends its setpoint;
+3. ``step`` on the vehicle simulator's control channel waits until every vehicle has its tick-k
+   setpoint, then integrates to t_{k+1} and emits telemetry stamped t_{k+1}.
+Nothing waits on wall time but the loss timeouts, so the run is deterministic.
+
+Realtime (``--clock realtime``): the same messages at the control rate on the wall clock; the
+vehicles keep their own clock.
+
+Before release (both clocks) the vehicles' clock runs at wall speed while the companions bring
+their vehicles up; at release in lockstep the simulator places every vehicle exactly at its start.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from mass_fleet.agent.phase import AgentPhase
+from mass_fleet.comms.bus import Bus
+from mass_fleet.comms.messages import ClockTick, Disc, Gaussian, WorldTruth
+from mass_fleet.config import build
+from mass_fleet.config.models import Scenario
+from mass_fleet.errors import MassFleetError
+from mass_fleet.world.vehicle_control import VehicleControl
+
+log = logging.getLogger("mass_fleet.world")
+PRE_RELEASE_SPEEDUP = 4.0
+"""Lockstep, before release and after the end: the vehicles' clock runs this many times faster than
+the wall clock while the companions bring their vehicles up or down. The companions' bring-up runs
+on their wall clock (20 Hz), so this must stay well below what keeps their setpoint stream within
+the autopilot's COM_OF_LOSS_T (1 s of vehicle time against 1/20 s x 4 = 0.2 s here)."""
+Clock = Literal["realtime", "lockstep"]
+
+
+class WorldError(MassFleetError):
+    pass
+
+
+@dataclass
+class WorldRecord:
+    """What the world saw, for the result (written as ``world.json``)."""
+
+    clock: Clock
+    tick_period_s: float
+    release_vehicle_time_s: float | None = None
+    release_wall_time_s: float | None = None
+    end_reason: str = "not released"
+    ticks: int = 0
+    end_t_s: float = 0.0
+    scale: list[tuple[float, float]] = field(default_factory=list)
+    """(t_s, agent 1's scale) per tick."""
+    late_setpoints: dict[int, int] = field(default_factory=dict)
+    """sysid -> ticks whose setpoint did not arrive in time."""
+    missing_agents: list[int] = field(default_factory=list)
+    wall_s: float = 0.0
+    time_per_tick_ms: dict[str, float] = field(default_factory=dict)
+    """Lockstep: where the conductor's wall time went, per tick (publish, step, capture check)."""
+
+    def write(self, path: Path) -> None:
+        doc: dict[str, Any] = {"schema": "mass-fleet/world/1", **self.__dict__}
+        doc["late_setpoints"] = {str(k): v for k, v in self.late_setpoints.items()}
+        path.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+
+
+class World:
+    def __init__(self, scenario: Scenario, bus: Bus, fleet: str, clock: Clock, control: VehicleControl | None) -> None:
+        self.scenario = scenario
+        self.field = build.source_field(scenario)
+        self.obstacles = build.obstacles(scenario)
+        self.world = bus.world_endpoint(fleet)
+        self.watch = bus.supervisor_endpoint(fleet)
+        self.clock = clock
+        self.control = control
+        self.n = scenario.fleet.agent_count
+        self.period_s = scenario.run.control_period_s
+        self.period_us = int(round(self.period_s * 1e6))
+        self.record = WorldRecord(clock, self.period_s)
+        if clock == "lockstep" and control is None:
+            raise WorldError("--clock lockstep needs the vehicle simulator's control channel (--vehicles-control)")
+
+    # ------------------------------------------------------------------ truth
+
+    def truth(self, t_s: float) -> WorldTruth:
+        widths = self.field.widths(t_s)
+        centres = self.obstacles.centres(t_s)
+        return WorldTruth(
+            t_s=t_s,
+            source_m=tuple(self.field.centre(t_s)),  # type: ignore[arg-type]
+            gaussians=tuple(Gaussian(float(a), float(w[0]), float(w[1])) for a, w in zip(self.field.amplitudes, widths, strict=True)),
+            obstacles=tuple(Disc(float(c[0]), float(c[1]), float(r)) for c, r in zip(centres, self.obstacles.radii_m, strict=True)),
+        )
+
+    def _publish(self, tick: int, t_s: float, vehicle_time_s: float, released: bool, finished: bool = False) -> None:
+        self.world.publish_truth(self.truth(max(t_s, 0.0)))
+        self.world.publish_tick(ClockTick(tick, t_s, released, vehicle_time_s, finished))
+
+    # ------------------------------------------------------------------ phases
+
+    def _phases(self) -> dict[int, AgentPhase]:
+        out = {i: AgentPhase(s.phase) for i, s in self.watch.statuses().items() if s.phase in AgentPhase._value2member_map_}
+        for i, r in self.watch.snapshot().items():
+            if r.state.phase in AgentPhase._value2member_map_:
+                out[i] = max(out.get(i, AgentPhase.STARTING), AgentPhase(r.state.phase))
+        return out
+
+    def _failed(self) -> list[int]:
+        return sorted(i for i, p in self._phases().items() if p == AgentPhase.FAILED)
+
+    def _vehicle_time_s(self) -> float:
+        assert self.control is not None
+        return self.control.state()["time_us"] / 1e6
+
+    def wait_until_ready(self, timeout_s: float) -> None:
+        """Keep the clock going (at wall speed) until every agent holds at its start."""
+        deadline = time.monotonic() + timeout_s
+        next_step = time.monotonic()
+        while True:
+            phases = self._phases()
+            if len(phases) == self.n and all(p == AgentPhase.READY for p in phases.values()):
+                return
+            if failed := self._failed():
+                raise WorldError(f"agent(s) {failed} failed during bring-up")
+            now = time.monotonic()
+            if now > deadline:
+                waiting = {i: phases.get(i, AgentPhase.STARTING).label for i in range(1, self.n + 1) if phases.get(i) != AgentPhase.READY}
+                raise WorldError(f"agents not ready after {timeout_s:.0f} s: {waiting}")
+            if self.clock == "lockstep":
+                vt, _ = self.control.step(self.period_us, [], 1.0)  # type: ignore[union-attr]
+                self._publish(-1, -1.0, vt / 1e6, released=False)
+                next_step += self.period_s / PRE_RELEASE_SPEEDUP
+                time.sleep(max(0.0, next_step - time.monotonic()))  # pace the vehicles' clock
+            else:
+                self._publish(-1, -1.0, 0.0, released=False)
+                self.watch.wait(lambda s: False, 0.1)
+
+    def release(self, spawn_to_start: list[tuple[float, float]]) -> float:
+        """Lockstep: place every vehicle exactly at its start, step once; returns the release vehicle time."""
+        altitude = self.scenario.fleet.altitude_m
+        if self.clock == "lockstep":
+            assert self.control is not None
+            for i, (n, e) in enumerate(spawn_to_start):
+                self.control.place(i + 1, n, e, -altitude)
+            vt, _ = self.control.step(self.period_us, [], 1.0)
+            release = vt / 1e6
+        else:
+            release = self._vehicle_time_s() if self.control is not None else 0.0
+        self.record.release_vehicle_time_s = release
+        self.record.release_wall_time_s = time.time()
+        return release
+
+    def _captured(self, t_s: float, tick: int, timeout_s: float) -> bool:
+        """Agent 1's state of this tick (its telemetry position) within the capture radius."""
+        self.watch.wait(lambda s: (r := s.snapshot().get(1)) is not None and r.state.tick >= tick, timeout_s)
+        leader = self.watch.snapshot().get(1)
+        if leader is None:
+            return False
+        self.record.scale.append((round(leader.state.t_s, 9), leader.state.scale))
+        c = self.field.centre(t_s)
+        return math.hypot(leader.state.pos_m[0] - c[0], leader.state.pos_m[1] - c[1]) <= self.scenario.run.capture_radius_m
+
+    def run_lockstep(self, release_vehicle_time_s: float, loss_timeout_s: float) -> None:
+        assert self.control is not None
+        sysids = list(range(1, self.n + 1))
+        total = int(round(self.scenario.run.duration_s / self.period_s))
+        k = 0
+        t0 = time.monotonic()
+        spent = {"publish": 0.0, "step": 0.0, "capture": 0.0}
+        while k < total:
+            t_s = k * self.period_s
+            vehicle_time_us = int(round(release_vehicle_time_s * 1e6)) + k * self.period_us
+            a = time.monotonic()
+            self._publish(k, t_s, vehicle_time_us / 1e6, released=True)
+            b = time.monotonic()
+            awaited = sorted(self.watch.alive_agents() & set(sysids))  # agent i flies vehicle sysid i
+            _, late = self.control.step(self.period_us, awaited, loss_timeout_s, stamp_ms=vehicle_time_us // 1000)
+            c = time.monotonic()
+            for s in late:
+                self.record.late_setpoints[s] = self.record.late_setpoints.get(s, 0) + 1
+            k += 1
+            captured = self._captured(t_s, k - 1, loss_timeout_s)
+            spent["publish"] += b - a
+            spent["step"] += c - b
+            spent["capture"] += time.monotonic() - c
+            self.record.time_per_tick_ms = {name: round(1e3 * v / k, 4) for name, v in spent.items()}
+            if captured and self.scenario.run.stop_at_capture:
+                self.record.end_reason = "captured"
+                break
+        else:
+            self.record.end_reason = "duration"
+        self.record.ticks = k
+        self.record.end_t_s = k * self.period_s
+        self.record.wall_s = time.monotonic() - t0
+        self._publish(k, k * self.period_s, release_vehicle_time_s + k * self.period_us / 1e6, released=True, finished=True)
+
+    def run_realtime(self, release_vehicle_time_s: float) -> None:
+        total = int(round(self.scenario.run.duration_s / self.period_s))
+        start = time.monotonic()
+        k = 0
+        while k < total:
+            t_s = k * self.period_s
+            self._publish(k, t_s, release_vehicle_time_s + t_s, released=True)
+            k += 1
+            if self._captured(t_s, -1, 0.0) and self.scenario.run.stop_at_capture:
+                self.record.end_reason = "captured"
+                break
+            time.sleep(max(0.0, start + k * self.period_s - time.monotonic()))
+        else:
+            self.record.end_reason = "duration"
+        self.record.ticks = k
+        self.record.end_t_s = time.monotonic() - start
+        self.record.wall_s = self.record.end_t_s
+        self._publish(k, k * self.period_s, release_vehicle_time_s + k * self.period_s, released=True, finished=True)
+
+    def wind_down(self, timeout_s: float) -> None:
+        """After the end: keep the clock going while the companions land, until they are gone."""
+        deadline = time.monotonic() + timeout_s
+        k = self.record.ticks
+        while self.watch.alive_agents() and time.monotonic() < deadline:
+            if self.clock == "lockstep":
+                vt, _ = self.control.step(self.period_us, [], 1.0)  # type: ignore[union-attr]
+                self._publish(k, k * self.period_s, vt / 1e6, released=True, finished=True)
+                time.sleep(self.period_s / PRE_RELEASE_SPEEDUP)
+            else:
+                self._publish(k, k * self.period_s, 0.0, released=True, finished=True)
+                self.watch.wait(lambda s: not s.alive_agents(), 0.1)
+        self.record.missing_agents = sorted(self.watch.alive_agents())
+
+
+def spawn_to_start(scenario: Scenario) -> list[tuple[float, float]]:
+    """Each vehicle spawns at its agent's start position, so its start in its own frame is the origin."""
+    return [(0.0, 0.0)] * scenario.fleet.agent_count
+
+
+def run_world(scenario: Scenario, bus: Bus, fleet: str, clock: Clock, control: VehicleControl | None, out_dir: Path,
+              ready_timeout_s: float = 120.0, loss_timeout_s: float = 2.0) -> WorldRecord:
+    world = World(scenario, bus, fleet, clock, control)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        log.info("waiting for %d agents to be ready", world.n)
+        world.wait_until_ready(ready_timeout_s)
+        release = world.release(spawn_to_start(scenario))
+        log.info("released at vehicle time %.3f s", release)
+        if clock == "lockstep":
+            world.run_lockstep(release, loss_timeout_s)
+        else:
+            world.run_realtime(release)
+        log.info("run over (%s) at t = %.2f s after %d ticks", world.record.end_reason, world.record.end_t_s, world.record.ticks)
+        world.wind_down(60.0)
+    finally:
+        world.record.write(out_dir / "world.json")
+    return world.record
+
+
+_ = np  # numpy is used through the build helpers' arrays

@@ -1,0 +1,113 @@
+"""A fleet run's figures, from what actually flew: the vehicles' truth log.
+
+The same :class:`MetricsAccumulator` as the simulator's, fed the vehicle simulator's physics-rate
+truth (converted to the fleet frame, from release on), with agent 1's shrink scale as the world
+recorded it per tick. So ``mass-fleet up`` and ``mass-fleet sim`` report through one code path.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mass_fleet.config import build
+from mass_fleet.config.models import Scenario
+from mass_fleet.core.metrics import MetricsAccumulator, RunFigures
+from mass_fleet.errors import MassFleetError
+from mass_fleet.sim.simulator import BatchResult, Trajectory
+
+
+class ResultError(MassFleetError):
+    pass
+
+
+def read_truth_log(path: Path, agents: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``t_s (T,)``, local NED positions ``(T, N, 3)`` and velocities, one row per physics sample.
+
+    Samples where not every vehicle has a row (a truncated last line after a crash) are dropped.
+    """
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise ResultError(f"cannot read the vehicles' truth log {path}: {exc}") from None
+    if data.size == 0:
+        raise ResultError(f"the vehicles' truth log {path} is empty")
+    times, first, counts = np.unique(data[:, 0], return_index=True, return_counts=True)
+    whole = counts == agents
+    rows = np.zeros((len(times), agents, 6))
+    order = np.lexsort((data[:, 1], data[:, 0]))
+    data = data[order]
+    keep = np.repeat(whole, counts)
+    complete = data[keep].reshape(-1, agents, 8)
+    rows = complete[:, :, 2:]
+    return complete[:, 0, 0], rows[:, :, :3], rows[:, :, 3:]
+
+
+def fleet_trajectory(scenario: Scenario, truth_log: Path, world: dict[str, Any], spawn_m: np.ndarray) -> Trajectory:
+    """The run from release on, in the fleet frame, with time since release."""
+    release = world.get("release_vehicle_time_s")
+    if release is None:
+        raise ResultError("the world never released the fleet (no release time in world.json)")
+    n = scenario.fleet.agent_count
+    t, pos, vel = read_truth_log(truth_log, n)
+    start = np.searchsorted(t, release - 1e-9)
+    t, pos, vel = t[start:] - release, pos[start:], vel[start:]
+    end_t = float(world.get("end_t_s", t[-1] if len(t) else 0.0))
+    stop = np.searchsorted(t, end_t + 1e-9)
+    t, pos, vel = t[:stop], pos[:stop], vel[:stop]
+    if len(t) == 0:
+        raise ResultError("the truth log holds no sample after release")
+    t = np.round(t, 6)
+    ticks = np.array([s for _, s in world.get("scale", [])] or [1.0])
+    period = float(world["tick_period_s"])
+    idx = np.clip(np.ceil(t / period - 1e-6).astype(int) - 1, -1, len(ticks) - 1)  # scale in force at t
+    scale = np.where(idx >= 0, ticks[np.maximum(idx, 0)], 1.0)
+    field, obstacles = build.source_field(scenario), build.obstacles(scenario)
+    return Trajectory(
+        t_s=t,
+        positions_m=spawn_m[None, :, :] + pos[:, :, :2],
+        velocities_m_s=vel[:, :, :2],
+        scale=scale,
+        source_centres_m=np.array([field.centre(x) for x in t]),
+        obstacle_centres_m=np.array([obstacles.centres(x) for x in t]).reshape(len(t), -1, 2),
+    )
+
+
+def fleet_figures(scenario: Scenario, trajectory: Trajectory) -> RunFigures:
+    obstacles = build.obstacles(scenario)
+    acc = MetricsAccumulator(1, scenario.fleet.agent_count, obstacles.names, build.formation_offsets(scenario),
+                             scenario.run.capture_radius_m, scenario.run.stop_at_capture)
+    acc.observe(trajectory.t_s, trajectory.positions_m, trajectory.velocities_m_s, trajectory.source_centres_m,
+                trajectory.obstacle_centres_m, obstacles.radii_m, trajectory.scale)
+    return acc.figures()
+
+
+def fleet_result(scenario: Scenario, out_dir: Path, spawn_m: np.ndarray) -> BatchResult:
+    """Figures and trajectory of the fleet run in ``out_dir`` (``truth.csv`` + ``world.json``)."""
+    try:
+        world = json.loads((out_dir / "world.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise ResultError(f"no usable world.json in {out_dir}: {exc}") from None
+    trajectory = fleet_trajectory(scenario, out_dir / "truth.csv", world, spawn_m)
+    figures = fleet_figures(scenario, trajectory)
+    figures.extra.update({  # deterministic in lockstep: wall-clock figures go to world.json only
+        "ticks": world.get("ticks"),
+        "end_reason": world.get("end_reason"),
+        "late_setpoints": world.get("late_setpoints", {}),
+    })
+    keep = trajectory.t_s <= figures.duration_s + 1e-9
+    trimmed = Trajectory(*(getattr(trajectory, f)[keep] for f in Trajectory.__dataclass_fields__))
+    return BatchResult([scenario.run.seed], [figures], trimmed)
+
+
+def write_fleet_outputs(scenario: Scenario, out_dir: Path, mode: str, spawn_m: np.ndarray,
+                        extra: dict[str, Any] | None = None) -> tuple[RunFigures, list[Path]]:
+    """result.json, trajectory.csv and the plots of a fleet run, beside its logs."""
+    from mass_fleet.report.run_output import write_run_outputs
+
+    batch = fleet_result(scenario, out_dir, spawn_m)
+    written = write_run_outputs(scenario, mode, batch, out_dir, extra=extra)  # type: ignore[arg-type]
+    return batch.figures[0], written

@@ -1,0 +1,39 @@
+"""The real children's command lines, built from a plan (pure)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from mass_fleet.config.loader import load_scenario
+from mass_fleet.launch.plan import FleetCommands, FleetPlan, spawn_positions
+
+HERE = Path(__file__).resolve().parent
+
+
+def _plan(clock: str = "lockstep") -> FleetPlan:
+    scenario = load_scenario(HERE / "two_agents.yaml")
+    return FleetPlan(fleet="f123", zenoh_endpoint="tcp/127.0.0.1:7999", clock=clock,  # type: ignore[arg-type]
+                     scenario_path=Path("/s/two.yaml"), overrides=("run.seed=4", "fleet.altitude_m=12"),
+                     agent_count=2, spawns_m=spawn_positions(scenario), api_base_port=21000, out_dir=Path("/o"))
+
+
+def test_that_sim_vehicles_gets_one_start_per_agent_and_the_external_clock_in_lockstep() -> None:
+    argv = FleetCommands().sim_vehicles(_plan())
+    assert argv[:3] == [sys.executable, "-m", "sim_vehicles"]
+    assert argv[3:] == ["--count", "2", "--api-port", "21000", "--api-bind-port", "0", "--gcs-port", "0",
+                        "--sysid-base", "1", "--start=1,-2", "--start=-4,0.5", "--clock", "external",
+                        "--control-port", "0", "--tlog", "/o/tlogs", "--truth-log", "/o/truth.csv"]
+    assert FleetCommands().sim_vehicles(_plan("realtime"))[argv.index("--clock") + 1] == "realtime"
+
+
+def test_that_world_and_agents_get_fleet_endpoint_clock_and_overrides() -> None:
+    plan = _plan()
+    assert FleetCommands().world(plan, "127.0.0.1:4000") == [
+        sys.executable, "-m", "mass_fleet.cli", "world", "/s/two.yaml", "--fleet", "f123",
+        "--zenoh", "tcp/127.0.0.1:7999", "--clock", "lockstep", "--vehicles-control", "127.0.0.1:4000",
+        "--out", "/o", "--set", "run.seed=4", "--set", "fleet.altitude_m=12"]
+    assert FleetCommands().agent(plan, 2) == [
+        sys.executable, "-m", "mass_fleet.cli", "agent", "/s/two.yaml", "--id", "2", "--fleet", "f123",
+        "--zenoh", "tcp/127.0.0.1:7999", "--vehicle", "udpin://127.0.0.1:21001", "--clock", "lockstep",
+        "--spawn=-4,0.5", "--set", "run.seed=4", "--set", "fleet.altitude_m=12"]
