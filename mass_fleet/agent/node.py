@@ -33,6 +33,7 @@ from mass_fleet.config.models import Scenario
 from mass_fleet.core.formation import shrink_step
 from mass_fleet.core.law import AgentMemory, Perception, agent_tick
 from mass_fleet.errors import MassFleetError
+from mass_fleet.mavlink.autopilots import ModeKind
 from mass_fleet.mavlink.bringup import BringUp, BringUpConfig, Phase, Shutdown, Status, Target
 from mass_fleet.mavlink.errors import MavlinkError, VehicleLost
 from mass_fleet.mavlink.vehicle import VehicleClient
@@ -198,10 +199,12 @@ class AgentNode:
                 return tick
             now = time.monotonic()
             if self.cfg.clock == "lockstep":
-                # one hold per pre-release tick, stamped with that tick's time: never mistaken for a law setpoint
-                if tick is not None and tick.vehicle_time_s != last_answered:
-                    self.client.send_hold(time_boot_ms=int(round(tick.vehicle_time_s * 1e6)) // 1000 - 1)
-                    last_answered = tick.vehicle_time_s
+                # one hold per vehicle step (each brings new telemetry), stamped just before that
+                # step's time: it keeps offboard alive and can never pass for a law setpoint
+                p = self.client.position
+                if p is not None and p.time_boot_ms != last_answered:
+                    self.client.send_hold(time_boot_ms=p.time_boot_ms - 1)
+                    last_answered = p.time_boot_ms
             elif now >= next_hold:
                 self.client.send_hold()
                 next_hold = now + _STEP_S
@@ -211,11 +214,15 @@ class AgentNode:
                 raise AgentError(f"agent {self.i}: not released within {self.cfg.ready_timeout_s:.0f} s")
             self._select(0.02)
 
-    def _position(self) -> tuple[np.ndarray, np.ndarray, float]:
+    def _position(self, now_s: float | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+        """Fleet-frame position and velocity from the latest telemetry (realtime: propagated to now)."""
         p = self.client.position
         assert p is not None
+        vel = np.array([p.vn_m_s, p.ve_m_s])
         pos = self.spawn + np.array([p.north_m, p.east_m])
-        return pos, np.array([p.vn_m_s, p.ve_m_s]), p.down_m
+        if now_s is not None:
+            pos = pos + vel * max(0.0, now_s - p.received_s)
+        return pos, vel, p.down_m
 
     def _leader_scale(self, tick: int | None) -> float:
         if self.i == 1:
@@ -225,10 +232,28 @@ class AgentNode:
             self.scale = r.state.scale
         return self.scale
 
+    def warm_up(self) -> None:
+        """Load the law's compiled kernel now: its first call must not stall the setpoint stream
+        in flight (a pause longer than COM_OF_LOSS_T makes PX4 leave offboard)."""
+        k, m = len(self.slots), len(self.s.obstacles)
+        me = Perception(np.zeros(2), np.zeros(2), 0.0, 1.0, np.zeros((m, 2)), np.ones(m), np.zeros(m, dtype=np.bool_))
+        nbrs = neighbour_data(self.slots, self.slot_offsets, {}, 0.0)
+        agent_tick(me, self.offset, nbrs, AgentMemory.zeros(), 1.0, self.params)
+        assert k == len(nbrs.valid)
+
+    def _check_offboard(self) -> None:
+        """Flying the law needs the vehicle in offboard (PX4) / guided (ArduPilot); a failsafe ends it."""
+        hb = self.client.heartbeat
+        quirks = self.client.quirks
+        if hb is not None and quirks is not None and not quirks.is_mode(hb.custom_mode, ModeKind.OFFBOARD):
+            raise AgentError(f"agent {self.i}: vehicle left {ModeKind.OFFBOARD.name.lower()} mode "
+                             f"(now {quirks.mode_name(hb.custom_mode)}; {self.client.last_statustext or 'no message'})")
+
     def _control(self, t_s: float, tick: int | None, stamp_ms: int | None, now_s: float | None = None) -> None:
         """One tick of the law from the current telemetry and truth; sends the setpoint."""
+        self._check_offboard()
         t_a = time.monotonic()
-        pos, vel, down = self._position()
+        pos, vel, down = self._position(now_s)
         truth = self.bus.latest_truth()
         assert truth is not None
         reading = self.sensors.read(truth, pos)
@@ -321,6 +346,7 @@ class AgentNode:
 
     def run(self) -> None:
         try:
+            self.warm_up()
             self.bring_up()
             first = self.hold_until_release()
             self._set_phase(AgentPhase.RUN)
@@ -331,6 +357,7 @@ class AgentNode:
             log.info("agent %d: run over after %d ticks (%d with missing neighbours); ms per tick: %s", self.i, self.ticks,
                      self.degraded_ticks, {k: round(1e3 * v / max(self.ticks, 1), 3) for k, v in self.timing.items()})
             self.bring_down()
+            log.info("agent %d: bus counters %s", self.i, dict(self.bus.counters))
         except (MavlinkError, AgentError) as exc:
             text = f"vehicle lost: {exc}" if isinstance(exc, VehicleLost) else str(exc)
             self._set_phase(AgentPhase.FAILED, text)

@@ -131,7 +131,9 @@ class World:
             if len(phases) == self.n and all(p == AgentPhase.READY for p in phases.values()):
                 return
             if failed := self._failed():
-                raise WorldError(f"agent(s) {failed} failed during bring-up")
+                statuses = self.watch.statuses()
+                why = "; ".join(f"agent {i}: {statuses[i].text}" for i in failed if i in statuses and statuses[i].text)
+                raise WorldError(f"agent(s) {failed} failed during bring-up" + (f" ({why})" if why else ""))
             now = time.monotonic()
             if now > deadline:
                 waiting = {i: phases.get(i, AgentPhase.STARTING).label for i in range(1, self.n + 1) if phases.get(i) != AgentPhase.READY}
