@@ -156,7 +156,7 @@ def up(scenario_file: Path, clock: str, out_dir: Path | None, overrides: tuple[s
     scenario = load_scenario(scenario_file, overrides)
     out_dir = out_dir or Path("runs") / f"{scenario.name}-{clock}-{time.strftime('%Y%m%d-%H%M%S')}"
     outcome = run_fleet(scenario_file, overrides, clock, out_dir, options=FleetOptions(echo=echo))  # type: ignore[arg-type]
-    extra = {"outcome": outcome.outcome, "fleet": outcome.fleet}
+    extra: dict[str, object] = {"outcome": outcome.outcome}  # the fleet id (random) is in run.json
     if outcome.failed_process:
         extra["failed_process"] = outcome.failed_process
         extra["error"] = outcome.error

@@ -105,11 +105,14 @@ class AgentNode:
         self.params = build.law_params(scenario)
         self.spawn = np.array(config.spawn_m, dtype=float)
         self.altitude = scenario.fleet.altitude_m
-        self.sensors = SimulatedSensors(scenario.run.seed, self.i, scenario.source.sensor_noise,
+        self.sensors = SimulatedSensors(scenario.run.seed, self.i, scenario.fleet.agent_count, scenario.source.sensor_noise,
                                         scenario.source.range_beacon, scenario.fleet.sensing_range_m)
         self.wakeup = _Wakeup()
         leader = None if self.i == 1 or 1 in self.slots else 1
-        self.bus = bus.agent_endpoint(fleet, self.i, self.slots, leader_id=leader, on_update=self.wakeup.poke)
+        # the loop sleeps on the wake-up pipe only for ticks and truth; neighbour states are waited
+        # for on the bus's condition, so they need not wake it
+        self.bus = bus.agent_endpoint(fleet, self.i, self.slots, leader_id=leader, on_update=self.wakeup.poke,
+                                      hook_on_states=False)
         self.client = VehicleClient(config.vehicle_url)
         if config.clock == "lockstep":
             self.client.setpoint_stamp_ms = lambda: 0
@@ -124,6 +127,11 @@ class AgentNode:
         self.seq = 0
         self.ticks = 0
         self.degraded_ticks = 0
+        self.missed_ticks = 0
+        """Realtime: control deadlines skipped because the loop was late."""
+        self.latency_s: list[float] = []
+        """Per tick: from taking the telemetry sample to the setpoint leaving (lockstep: including the
+        wait for the neighbours' states of the tick)."""
         self.timing = {"inputs": 0.0, "sense_publish": 0.0, "neighbours": 0.0, "law_send": 0.0}
         """Wall seconds spent per part of the run's ticks (logged at the end: where latency goes)."""
 
@@ -163,16 +171,32 @@ class AgentNode:
         self._set_phase(mapped, status.text if status.retry else "")
 
     def _run_machine(self, machine: BringUp | Shutdown, done: Callable[[], bool], timeout_s: float) -> None:
+        """Step a bring-up/shutdown machine until ``done()``.
+
+        Realtime: at 20 Hz on the wall clock. Lockstep: once per vehicle step (each brings new
+        telemetry), on the vehicle's clock, so the setpoint stream keeps pace with the simulated
+        autopilot however fast the conductor runs it (its COM_OF_LOSS_T is in vehicle time too).
+        """
         deadline = time.monotonic() + timeout_s
         next_step = time.monotonic()
+        last_ms: int | None = -1
         while not done():
             now = time.monotonic()
-            if now >= next_step:
-                machine.step(now)
-                next_step += _STEP_S
+            if self.cfg.clock == "lockstep":
+                p = self.client.position
+                stamp = None if p is None else p.time_boot_ms
+                if stamp != last_ms:
+                    machine.step(0.0 if stamp is None else stamp / 1000.0)
+                    last_ms = stamp
+                self._select(0.05)
+                self.client.poll()
+            else:
+                if now >= next_step:
+                    machine.step(now)
+                    next_step += _STEP_S
+                self._select(max(0.0, min(next_step - time.monotonic(), 0.05)))
             if now > deadline:
                 raise AgentError(f"agent {self.i}: {machine.phase.name.lower()} did not finish within {timeout_s:.0f} s")
-            self._select(max(0.0, min(next_step - time.monotonic(), 0.05)))
 
     # ------------------------------------------------------------------ phases
 
@@ -297,6 +321,7 @@ class AgentNode:
         self.client.send_setpoint((vel[0] + u[0] * tc, vel[1] + u[1] * tc, vz), (u[0], u[1], 0.0), time_boot_ms=stamp_ms)
         self.ticks += 1
         t_d = time.monotonic()
+        self.latency_s.append(t_d - t_a)
         self.timing["sense_publish"] += t_b - t_a
         self.timing["neighbours"] += t_c - t_b
         self.timing["law_send"] += t_d - t_c
@@ -334,7 +359,9 @@ class AgentNode:
                 return
             now = time.monotonic()
             self._control(now - release, None, None, now_s=now)
-            k = max(k + 1, int((time.monotonic() - release) / period) + 1)  # skip ticks we were late for
+            due = int((time.monotonic() - release) / period) + 1
+            self.missed_ticks += max(0, due - (k + 1))
+            k = max(k + 1, due)  # skip ticks we were late for
 
     def bring_down(self) -> None:
         self._set_phase(AgentPhase.HOLD)
@@ -354,8 +381,11 @@ class AgentNode:
                 self.run_lockstep(first)
             else:
                 self.run_realtime(first)
-            log.info("agent %d: run over after %d ticks (%d with missing neighbours); ms per tick: %s", self.i, self.ticks,
-                     self.degraded_ticks, {k: round(1e3 * v / max(self.ticks, 1), 3) for k, v in self.timing.items()})
+            lat = np.array(self.latency_s or [0.0]) * 1e3
+            log.info("agent %d: run over after %d ticks (%d with missing neighbours, %d missed); "
+                     "sample-to-setpoint ms p50 %.3f p99 %.3f; ms per tick: %s", self.i, self.ticks, self.degraded_ticks,
+                     self.missed_ticks, np.percentile(lat, 50), np.percentile(lat, 99),
+                     {k: round(1e3 * v / max(self.ticks, 1), 3) for k, v in self.timing.items()})
             self.bring_down()
             log.info("agent %d: bus counters %s", self.i, dict(self.bus.counters))
         except (MavlinkError, AgentError) as exc:

@@ -29,8 +29,11 @@ class Reading:
 
 
 class SimulatedSensors:
-    def __init__(self, seed: int, agent_id: int, noise_std: float, range_beacon: bool, sensing_range_m: float | None) -> None:
-        self._noise = sensor_noise_stream(seed, agent_id)
+    def __init__(self, seed: int, agent_id: int, agents: int, noise_std: float, range_beacon: bool,
+                 sensing_range_m: float | None) -> None:
+        self._noise = sensor_noise_stream(seed)
+        self._index = agent_id - 1
+        self._agents = agents
         self.noise_std = noise_std
         self.range_beacon = range_beacon
         self.sensing_range_m = math.inf if sensing_range_m is None else sensing_range_m
@@ -41,7 +44,7 @@ class SimulatedSensors:
         widths = np.array([[g.sigma_x_m, g.sigma_y_m] for g in truth.gaussians], dtype=float).reshape(-1, 2)
         cx, cy = truth.source_m
         x, y = float(position_m[0]), float(position_m[1])
-        noise = self.noise_std * self._noise.standard_normal() if self.noise_std else 0.0
+        noise = self.noise_std * self._noise.standard_normal(self._agents)[self._index] if self.noise_std else 0.0
         psi = gaussian_sum(amplitudes, widths, cx, cy, x, y) + noise
         centres = np.array([[o.x_m, o.y_m] for o in truth.obstacles], dtype=float).reshape(-1, 2)
         radii = np.array([o.radius_m for o in truth.obstacles], dtype=float)

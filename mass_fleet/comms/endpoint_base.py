@@ -73,11 +73,11 @@ class _Endpoint:
             self._counters[reason] += 1
             self._cond.notify_all()
 
-    def _changed(self) -> None:
+    def _changed(self, hook: bool = True) -> None:
         """Wake waiters, then the hook (outside the lock, so it may call back into us)."""
         with self._cond:
             self._cond.notify_all()
-        if self._on_update is not None:
+        if hook and self._on_update is not None:
             try:
                 self._on_update()
             except Exception:

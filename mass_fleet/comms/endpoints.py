@@ -44,8 +44,12 @@ class AgentEndpoint(_Endpoint):
         leader_id: int | None = None,
         clock: Clock = time.monotonic,
         on_update: OnUpdate | None = None,
+        hook_on_states: bool = True,
     ) -> None:
         super().__init__(transport, fleet, clock, on_update)
+        self._hook_on_states = hook_on_states
+        """False: ``on_update`` fires for truth, ticks and liveliness only (a lockstep companion
+        waits for neighbour states on the condition, so waking its loop for each one is waste)."""
         self.agent_id = validate_agent_id(agent_id)
         self.neighbours = frozenset(validate_agent_id(j) for j in neighbours)
         if self.agent_id in self.neighbours:
@@ -162,7 +166,7 @@ class AgentEndpoint(_Endpoint):
                 return
             self._states[key_id] = Received(state, self._clock())
             self._counters["accepted"] += 1
-        self._changed()
+        self._changed(hook=self._hook_on_states)
 
     def _on_alive(self, key_id: int, _key: str, alive: bool) -> None:
         with self._cond:

@@ -12,12 +12,15 @@ import numpy as np
 from mass_fleet.core.jit import kernel
 
 
-def sensor_noise_stream(seed: int, agent_id: int) -> np.random.Generator:
-    """The noise generator of agent ``agent_id`` (1-based) in run ``seed``: the same in sim and fleet.
+def sensor_noise_stream(seed: int) -> np.random.Generator:
+    """The sensor-noise generator of run ``seed``, the same in the simulator and in the fleet.
 
-    One standard-normal draw per control tick, scaled by ``source.sensor_noise``.
+    Every control tick draws one standard normal per agent, agent 1 first (``standard_normal(N)``);
+    agent i uses element i - 1, scaled by ``source.sensor_noise``. A companion draws the whole row
+    and keeps its own element, so one stream per run serves both (a thousand-run sweep draws its
+    noise in a few large blocks).
     """
-    return np.random.default_rng([seed, agent_id])
+    return np.random.default_rng(seed)
 
 
 @kernel

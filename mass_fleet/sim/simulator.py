@@ -161,15 +161,16 @@ def _run_chunk(
 
 
 class _SensorNoise:
-    """Per-(run, agent) sensor noise, one draw per agent per tick from its own stream.
+    """Per-run sensor noise: each tick one standard normal per agent from the run's own stream.
 
-    Drawn in blocks of many ticks (numpy's normal stream is the same whether drawn one at a time or
-    in blocks), because a call per stream per chunk costs more than the draws themselves.
+    Drawn in blocks of many ticks (numpy's normal stream is the same whether drawn row by row or
+    as one block), because a call per run per chunk costs more than the draws themselves.
     """
 
     def __init__(self, seeds: Sequence[int], agents: int, sigma: float, max_bytes: int = 64 << 20) -> None:
         self.sigma = sigma
-        self.streams = [[sensor_noise_stream(s, a + 1) for a in range(agents)] for s in seeds]
+        self.agents = agents
+        self.streams = [sensor_noise_stream(s) for s in seeds]
         self.block = max(1, min(2000, max_bytes // (8 * len(seeds) * agents)))
         self.buffer = np.zeros((len(seeds), agents, 0))
         self.cursor = 0
@@ -177,12 +178,13 @@ class _SensorNoise:
     def take(self, ticks: int) -> np.ndarray:
         """(runs, agents, ticks) noise for the next ``ticks`` ticks."""
         if self.sigma == 0.0:
-            return np.zeros((len(self.streams), len(self.streams[0]), ticks))
+            return np.zeros((len(self.streams), self.agents, ticks))
         parts = []
         while ticks > 0:
             if self.cursor == self.buffer.shape[2]:
                 draws = max(self.block, ticks)
-                self.buffer = self.sigma * np.array([[g.standard_normal(draws) for g in row] for row in self.streams])
+                rows = np.stack([g.standard_normal((draws, self.agents)) for g in self.streams])  # (runs, ticks, agents)
+                self.buffer = self.sigma * rows.transpose(0, 2, 1)
                 self.cursor = 0
             part = self.buffer[:, :, self.cursor : self.cursor + ticks]
             self.cursor += part.shape[2]

@@ -40,7 +40,7 @@ PRE_RELEASE_SPEEDUP = 4.0
 """Lockstep, before release and after the end: the vehicles' clock runs this many times faster than
 the wall clock while the companions bring their vehicles up or down. The companions' bring-up runs
 on their wall clock (20 Hz), so this must stay well below what keeps their setpoint stream within
-the autopilot's COM_OF_LOSS_T (1 s of vehicle time against 1/20 s x 4 = 0.2 s here)."""
+the autopilot's COM_OF_LOSS_T (1 s of vehicle time against 1/20 s x 4 = 0.2 s here; 8x lost offboard under load)."""
 Clock = Literal["realtime", "lockstep"]
 
 

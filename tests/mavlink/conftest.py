@@ -32,12 +32,16 @@ class Stub:
         self.lines: list[str] = []
         self.stderr: list[str] = []
         self._ready = threading.Event()
-        threading.Thread(target=self._pump, args=(self.proc.stdout, self.lines, True), daemon=True).start()
-        threading.Thread(target=self._pump, args=(self.proc.stderr, self.stderr, False), daemon=True).start()
-        if not self._ready.wait(STARTUP_S):
-            self.stop()
-            raise TimeoutError(f"sim-vehicles not ready: {self.lines} {self.stderr[-10:]}")
-        self.ctl = Control(self.control_port())
+        try:  # never leave the child behind if anything below fails
+            threading.Thread(target=self._pump, args=(self.proc.stdout, self.lines, True), daemon=True).start()
+            threading.Thread(target=self._pump, args=(self.proc.stderr, self.stderr, False), daemon=True).start()
+            if not self._ready.wait(STARTUP_S):
+                raise TimeoutError(f"sim-vehicles not ready: {self.lines} {self.stderr[-10:]}")
+            self.ctl = Control(self.control_port())
+        except BaseException:
+            self.proc.kill()
+            self.proc.wait(10)
+            raise
 
     def _pump(self, stream: Any, sink: list[str], is_stdout: bool) -> None:
         for line in stream:

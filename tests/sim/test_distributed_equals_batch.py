@@ -23,13 +23,13 @@ def test_that_per_agent_calls_reproduce_the_simulator_bit_for_bit():
     n = len(offsets)
     pos, vel = build.start_positions(scenario), np.zeros((n, 2))
     memory = [AgentMemory.zeros() for _ in range(n)]
-    noise = [sensor_noise_stream(scenario.run.seed, i + 1) for i in range(n)]
+    noise = sensor_noise_stream(scenario.run.seed)
     scale = target = 1.0
     for step in range(400):
         t = step * scenario.run.dt_s
         c, widths, oc = src.centre(t), src.widths(t), obs.centres(t)
-        psi = np.array([gaussian_sum(src.amplitudes, widths, c[0], c[1], *pos[i]) + 0.02 * noise[i].standard_normal()
-                        for i in range(n)])
+        draws = noise.standard_normal(n)  # one per agent per tick, agent 1 first
+        psi = np.array([gaussian_sum(src.amplitudes, widths, c[0], c[1], *pos[i]) + 0.02 * draws[i] for i in range(n)])
         perceived = np.zeros((n, obs.count), bool)
         edges = [perceive_obstacles(pos[i, 0], pos[i, 1], oc, obs.radii_m, np.inf, perceived[i]) for i in range(n)]
         scale, target = shrink_step(scale, target, edges[0], p.shrink_zeta, p.shrink_d0_m, p.shrink_hysteresis_m,

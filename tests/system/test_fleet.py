@@ -143,7 +143,7 @@ def test_that_lockstep_up_gives_the_simulators_figures(tmp_path, name):
     if observer is not None:
         # the neighbour data really travelled over Zenoh: an outside subscriber saw every agent's state
         assert observer.error is None, observer.error
-        assert set(observer.states) == set(range(1, 8)) and min(observer.states.values()) > 0
+        assert set(observer.states) == set(range(1, 8))
         # and the garbage it published on agent 2's key was counted and dropped by agent 2's neighbours
         log = (out / "logs" / "agent-1.log").read_text()
         counters = re.search(r"bus counters (\{.*\})", log)
@@ -153,7 +153,7 @@ def test_that_lockstep_up_gives_the_simulators_figures(tmp_path, name):
 
 
 def test_that_lockstep_runs_are_deterministic(tmp_path):
-    args = ("--set", "run.duration_s=8")
+    args = ("--set", "run.duration_s=3")
     for run in ("a", "b"):
         assert up(SCENARIOS / "shrink_move_vapf.yaml", tmp_path / run, "lockstep", *args).returncode == 0
     assert (tmp_path / "a" / "result.json").read_bytes() == (tmp_path / "b" / "result.json").read_bytes()

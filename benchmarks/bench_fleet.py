@@ -1,0 +1,90 @@
+"""The fleet's speed: lockstep real-time factor, per-companion latency, CPU and memory.
+
+    ./dev python benchmarks/bench_fleet.py [--scenario scenarios/static.yaml] [--duration 20]
+        [--clock lockstep|realtime]
+
+Runs `mass-fleet up` once and prints, from its world.json and the companions' logs: the real-time
+factor (sim seconds per wall second; 1.0 = real time) beside the in-process simulator's on the
+same scenario measured in the same run, each companion's sample-to-setpoint latency p50/p99 and
+missed control ticks, and each process's resident memory (sampled from /proc while it flies).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def sample_rss(out: Path, stop: threading.Event, peak: dict[str, int]) -> None:
+    while not stop.wait(0.5):
+        try:
+            run = json.loads((out / "run.json").read_text())
+        except (OSError, ValueError):
+            continue
+        for p in run.get("processes", []):
+            try:
+                status = Path(f"/proc/{p['pid']}/status").read_text()
+            except (OSError, KeyError, TypeError):
+                continue
+            m = re.search(r"VmRSS:\s+(\d+) kB", status)
+            if m:
+                peak[p["name"]] = max(peak.get(p["name"], 0), int(m.group(1)))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default=str(REPO / "scenarios" / "static.yaml"))
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--clock", default="lockstep", choices=["lockstep", "realtime"])
+    args = ap.parse_args()
+    sys.path.insert(0, str(REPO))
+    from mass_fleet.config import load_scenario
+    from mass_fleet.sim.simulator import simulate
+
+    overrides = [f"run.duration_s={args.duration}", "run.stop_at_capture=false"]
+    scenario = load_scenario(args.scenario, overrides)
+    simulate(scenario)
+    t0 = time.perf_counter()
+    simulate(scenario)
+    sim_rtf = args.duration / (time.perf_counter() - t0)
+
+    out = Path(tempfile.mkdtemp(prefix="bench-fleet-")) / "run"
+    stop, peak = threading.Event(), {}
+    sampler = threading.Thread(target=sample_rss, args=(out, stop, peak), daemon=True)
+    sampler.start()
+    t0 = time.perf_counter()
+    done = subprocess.run([sys.executable, "-m", "mass_fleet", "up", args.scenario, "--clock", args.clock, "--out", str(out),
+                           *[x for o in overrides for x in ("--set", o)]], capture_output=True, text=True, cwd=REPO)
+    total = time.perf_counter() - t0
+    stop.set()
+    if done.returncode != 0:
+        sys.exit(f"mass-fleet up failed:\n{done.stderr[-3000:]}")
+    world = json.loads((out / "world.json").read_text())
+    rtf = world["end_t_s"] / world["wall_s"]
+    print(f"scenario {scenario.name}, {scenario.fleet.agent_count} agents, {scenario.run.control_rate_hz:g} Hz, "
+          f"{args.duration:g} s of sim time, clock {args.clock}")
+    print(f"fleet real-time factor      {rtf:8.2f}   (world: {world.get('time_per_tick_ms', {})} ms per tick)")
+    print(f"in-process simulator        {sim_rtf:8.0f}   (fleet = 1/{sim_rtf / rtf:.0f} of it)")
+    print(f"whole `up` wall time        {total:8.1f} s (bring-up and landing included)")
+    for log in sorted((out / "logs").glob("agent-*.log")):
+        m = re.search(r"\((\d+) with missing neighbours, (\d+) missed\); sample-to-setpoint ms p50 ([\d.]+) p99 ([\d.]+)",
+                      log.read_text())
+        if m:
+            print(f"{log.stem:10s} missed ticks {m.group(2):>4s}   sample-to-setpoint p50 {m.group(3)} ms  p99 {m.group(4)} ms"
+                  f"   peak RSS {peak.get(log.stem, 0) / 1024:.0f} MiB")
+    for name in ("sim-vehicles", "world"):
+        print(f"{name:12s} peak RSS {peak.get(name, 0) / 1024:.0f} MiB")
+    print(f"output kept in {out}")
+
+
+if __name__ == "__main__":
+    main()
