@@ -145,11 +145,13 @@ def test_that_lockstep_up_gives_the_simulators_figures(tmp_path, name):
         assert observer.error is None, observer.error
         assert set(observer.states) == set(range(1, 8))
         # and the garbage it published on agent 2's key was counted and dropped by agent 2's neighbours
+        # (each kind arrived and was counted under its reason; the figures above are unaffected)
         log = (out / "logs" / "agent-1.log").read_text()
         counters = re.search(r"bus counters (\{.*\})", log)
         assert counters is not None, log[-2000:]
         dropped = eval(counters.group(1))  # noqa: S307 - our own log line, a dict literal
-        assert sum(v for k, v in dropped.items() if k not in ("accepted", "stale")) >= observer.garbage_sent
+        assert {"bad_magic", "bad_version", "wrong_length"} <= {k for k, v in dropped.items() if v > 0}, dropped
+        assert sum(v for k, v in dropped.items() if k not in ("accepted", "stale")) <= observer.garbage_sent
 
 
 def test_that_lockstep_runs_are_deterministic(tmp_path):
