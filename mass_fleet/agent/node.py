@@ -127,6 +127,8 @@ class AgentNode:
         self.seq = 0
         self.ticks = 0
         self.degraded_ticks = 0
+        self.worst_age_s = 0.0
+        """Realtime: the oldest neighbour sample the law used (SCENARIOS.md's tau)."""
         self.missed_ticks = 0
         """Realtime: control deadlines skipped because the loop was late."""
         self.latency_s: list[float] = []
@@ -301,8 +303,12 @@ class AgentNode:
             nbrs = neighbour_data(self.slots, self.slot_offsets, self.bus.snapshot(), t_s, tick=tick)
         else:
             missing = frozenset()
-            nbrs = neighbour_data(self.slots, self.slot_offsets, self.bus.snapshot(), t_s,
-                                  now_s=now_s, max_age_s=self.s.fleet.max_age_s)
+            snapshot = self.bus.snapshot()
+            nbrs = neighbour_data(self.slots, self.slot_offsets, snapshot, t_s, now_s=now_s, max_age_s=self.s.fleet.max_age_s)
+            ages = [now_s - r.received_at_s for j, r in snapshot.items() if j in self.slots and now_s is not None]
+            fresh = [a for a in ages if a <= self.s.fleet.max_age_s]
+            if fresh:
+                self.worst_age_s = max(self.worst_age_s, max(fresh))
         scale = self._leader_scale(tick)
         t_c = time.monotonic()
         me = Perception(pos, vel, reading.psi, reading.source_range_m, reading.obstacle_centres_m,
@@ -383,8 +389,8 @@ class AgentNode:
                 self.run_realtime(first)
             lat = np.array(self.latency_s or [0.0]) * 1e3
             log.info("agent %d: run over after %d ticks (%d with missing neighbours, %d missed); "
-                     "sample-to-setpoint ms p50 %.3f p99 %.3f; ms per tick: %s", self.i, self.ticks, self.degraded_ticks,
-                     self.missed_ticks, np.percentile(lat, 50), np.percentile(lat, 99),
+                     "sample-to-setpoint ms p50 %.3f p99 %.3f; worst neighbour age %.4f s; ms per tick: %s", self.i, self.ticks,
+                     self.degraded_ticks, self.missed_ticks, np.percentile(lat, 50), np.percentile(lat, 99), self.worst_age_s,
                      {k: round(1e3 * v / max(self.ticks, 1), 3) for k, v in self.timing.items()})
             self.bring_down()
             log.info("agent %d: bus counters %s", self.i, dict(self.bus.counters))

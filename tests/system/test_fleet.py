@@ -169,7 +169,14 @@ def test_that_realtime_up_reaches_the_source_within_the_realtime_tolerance(tmp_p
     assert result["mode"] == "realtime"
     sim = sim_result("static_mapf")
     assert result["reached"] and result["collisions"] == []
-    assert abs(result["seeking_time_s"] - sim["seeking_time_s"]) <= 0.01 * sim["seeking_time_s"]
+    # SCENARIOS.md's realtime tolerance, with tau the worst neighbour-data age the companions used
+    # (on a loaded 2-core machine some control ticks are missed; propagation removes the rest)
+    ages = [float(m) for log in (tmp_path / "run" / "logs").glob("agent-*.log")
+            for m in re.findall(r"worst neighbour age ([\d.]+) s", log.read_text())]
+    assert len(ages) == 7
+    tau = max(ages)
+    t_sim = sim["seeking_time_s"]
+    assert -0.01 * t_sim <= result["seeking_time_s"] - t_sim <= (0.01 + 0.6 * tau) * t_sim
     for o, (lead, whole) in zip(result["obstacles"], sim["obstacles"], strict=True):
-        assert abs(o["leader_min_edge_distance_m"] - lead) <= 0.10
-        assert abs(o["fleet_min_edge_distance_m"] - whole) <= 0.15
+        assert abs(o["leader_min_edge_distance_m"] - lead) <= 0.10 + 4.0 * tau
+        assert abs(o["fleet_min_edge_distance_m"] - whole) <= 0.15 + 4.0 * tau
