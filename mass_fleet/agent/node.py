@@ -14,7 +14,6 @@ time so the conductor knows this tick's setpoint has arrived.
 from __future__ import annotations
 
 import logging
-import math
 import os
 import selectors
 import time
@@ -334,7 +333,6 @@ class AgentNode:
 
     def run_lockstep(self, first: ClockTick) -> None:
         tick = first
-        period_us = int(round(self.params.period_s * 1e6))
         while not tick.finished:
             k = tick.tick
             stamp_ms = int(round(tick.vehicle_time_s * 1e6)) // 1000
@@ -347,7 +345,6 @@ class AgentNode:
             self._wait(lambda: (t := self.bus.latest_tick()) is not None and (t.tick > k or t.finished),
                        self.cfg.neighbour_timeout_s * 5, f"tick {k + 1}")
             tick = self.bus.latest_tick()  # type: ignore[assignment]
-            _ = period_us
 
     def run_realtime(self, first: ClockTick) -> None:
         release = time.monotonic() - first.t_s
@@ -406,5 +403,3 @@ class AgentNode:
             except Exception:  # noqa: BLE001 - closing must never raise
                 pass
 
-
-_ = math

@@ -25,8 +25,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-import numpy as np
-
 from mass_fleet.agent.phase import AgentPhase
 from mass_fleet.comms.bus import Bus
 from mass_fleet.comms.messages import ClockTick, Disc, Gaussian, WorldTruth
@@ -264,5 +262,3 @@ def run_world(scenario: Scenario, bus: Bus, fleet: str, clock: Clock, control: V
         world.record.write(out_dir / "world.json")
     return world.record
 
-
-_ = np  # numpy is used through the build helpers' arrays
