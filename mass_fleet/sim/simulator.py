@@ -172,7 +172,7 @@ class _SensorNoise:
         self.agents = agents
         self.streams = [sensor_noise_stream(s) for s in seeds]
         self.block = max(1, min(2000, max_bytes // (8 * len(seeds) * agents)))
-        self.buffer = np.zeros((len(seeds), agents, 0))
+        self.buffer = np.zeros((len(seeds), 0, agents))
         self.cursor = 0
 
     def take(self, ticks: int) -> np.ndarray:
@@ -181,16 +181,18 @@ class _SensorNoise:
             return np.zeros((len(self.streams), self.agents, ticks))
         parts = []
         while ticks > 0:
-            if self.cursor == self.buffer.shape[2]:
+            if self.cursor == self.buffer.shape[1]:
                 draws = max(self.block, ticks)
-                rows = np.stack([g.standard_normal((draws, self.agents)) for g in self.streams])  # (runs, ticks, agents)
-                self.buffer = self.sigma * rows.transpose(0, 2, 1)
+                if self.buffer.shape[1] != draws:
+                    self.buffer = np.empty((len(self.streams), draws, self.agents))
+                for row, g in zip(self.buffer, self.streams, strict=True):
+                    g.standard_normal(out=row)  # (ticks, agents): one row per tick, agent 1 first
                 self.cursor = 0
-            part = self.buffer[:, :, self.cursor : self.cursor + ticks]
-            self.cursor += part.shape[2]
-            ticks -= part.shape[2]
+            part = self.buffer[:, self.cursor : self.cursor + ticks, :]
+            self.cursor += part.shape[1]
+            ticks -= part.shape[1]
             parts.append(part)
-        return np.ascontiguousarray(np.concatenate(parts, axis=2))
+        return np.ascontiguousarray(self.sigma * np.concatenate(parts, axis=1).transpose(0, 2, 1))
 
 
 def simulate(
