@@ -16,10 +16,10 @@ def _get(config: object, key: str) -> object:
 
 def test_that_a_client_config_has_multicast_and_gossip_off_and_no_listener() -> None:
     # given a client of a router on loopback
-    config = ZenohEndpoint(mode="client", connect=("tcp/127.0.0.1:7447",)).to_config()
+    config = ZenohEndpoint(mode="client", connect=("tcp/127.0.0.1:27447",)).to_config()
     # when / then
     assert _get(config, "mode") == "client"
-    assert _get(config, "connect/endpoints") == ["tcp/127.0.0.1:7447"]
+    assert _get(config, "connect/endpoints") == ["tcp/127.0.0.1:27447"]
     assert _get(config, "listen/endpoints") == []
     assert _get(config, "scouting/multicast/enabled") is False
     assert _get(config, "scouting/gossip/enabled") is False
@@ -38,7 +38,7 @@ def test_that_a_router_config_listens_only_where_told_and_never_autoconnects() -
 def test_that_a_peer_gossips_only_when_asked() -> None:
     # given two peers, one with gossip
     plain = ZenohEndpoint(mode="peer", listen=("tcp/127.0.0.1:0",)).to_config()
-    mesh = ZenohEndpoint(mode="peer", listen=("tcp/127.0.0.1:0",), connect=("tcp/127.0.0.1:7447",), gossip=True)
+    mesh = ZenohEndpoint(mode="peer", listen=("tcp/127.0.0.1:0",), connect=("tcp/127.0.0.1:27447",), gossip=True)
     # when / then
     assert _get(plain, "scouting/gossip/enabled") is False
     assert _get(mesh.to_config(), "scouting/gossip/enabled") is True
@@ -48,13 +48,13 @@ def test_that_a_peer_gossips_only_when_asked() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"mode": "client", "connect": ("tcp/192.168.1.2:7447",)}, "is not on loopback"),
-        ({"mode": "client", "connect": ("tcp/0.0.0.0:7447",)}, "is not on loopback"),
-        ({"mode": "router", "listen": ("tcp/[::]:7447",)}, "is not on loopback"),
+        ({"mode": "client", "connect": ("tcp/192.0.2.2:27447",)}, "is not on loopback"),
+        ({"mode": "client", "connect": ("tcp/0.0.0.0:27447",)}, "is not on loopback"),
+        ({"mode": "router", "listen": ("tcp/[::]:27447",)}, "is not on loopback"),
         ({"mode": "client"}, "needs at least one connect endpoint"),
         ({"mode": "client", "connect": ("tcp/127.0.0.1:1",), "listen": ("tcp/127.0.0.1:0",)}, "does not listen"),
         ({"mode": "router"}, "needs at least one listen endpoint"),
-        ({"mode": "client", "connect": ("127.0.0.1:7447",)}, "must look like tcp/127.0.0.1:7447"),
+        ({"mode": "client", "connect": ("127.0.0.1:27447",)}, "must look like tcp/127.0.0.1:7447"),
         ({"mode": "client", "connect": ("tcp/127.0.0.1:99999",)}, "port must be at most 65535"),
         ({"mode": "client", "connect": ("tcp/127.0.0.1:1",), "gossip": True}, "only applies to mode='peer'"),
         ({"mode": "broker", "connect": ("tcp/127.0.0.1:1",)}, "must be client, peer or router"),
@@ -68,8 +68,8 @@ def test_that_endpoints_breaking_the_network_rules_are_rejected(kwargs: dict[str
 
 def test_that_a_non_loopback_endpoint_is_accepted_only_when_allowed() -> None:
     # given an airframe-style address with loopback_only off / when built / then it is kept
-    endpoint = ZenohEndpoint(mode="client", connect=("tcp/10.0.0.5:7447",), loopback_only=False)
-    assert _get(endpoint.to_config(), "connect/endpoints") == ["tcp/10.0.0.5:7447"]
+    endpoint = ZenohEndpoint(mode="client", connect=("tcp/198.51.100.5:27447",), loopback_only=False)
+    assert _get(endpoint.to_config(), "connect/endpoints") == ["tcp/198.51.100.5:27447"]
 
 
 def test_that_a_free_endpoint_is_on_loopback_with_a_real_port() -> None:
