@@ -10,9 +10,9 @@ import threading
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Self
+from typing import Any, Self
 
-from mass_fleet.comms.errors import BusClosedError
+from mass_fleet.comms.errors import BusClosedError, WireError
 from mass_fleet.comms.keys import FleetKeys
 from mass_fleet.comms.messages import AgentState
 from mass_fleet.comms.transport import Handle, Transport
@@ -72,6 +72,19 @@ class _Endpoint:
         with self._cond:
             self._counters[reason] += 1
             self._cond.notify_all()
+
+    def _decode_from(self, key_id: int | None, payload: bytes, decode: Callable[[bytes], Any]) -> Any | None:
+        """Decode a sample published on agent ``key_id``'s key; count and drop garbage and samples
+        claiming another agent's id (None then)."""
+        try:
+            message = decode(payload)
+        except WireError as exc:
+            self._count(exc.reason)
+            return None
+        if key_id is None or message.agent_id != key_id:
+            self._count("id_mismatch")
+            return None
+        return message
 
     def _changed(self, hook: bool = True) -> None:
         """Wake waiters, then the hook (outside the lock, so it may call back into us)."""

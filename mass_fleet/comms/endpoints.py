@@ -149,13 +149,8 @@ class AgentEndpoint(_Endpoint):
     # ------------------------------------------------------------ callbacks (transport threads)
 
     def _on_state(self, key_id: int, _key: str, payload: bytes) -> None:
-        try:
-            state = wire.decode_state(payload)
-        except WireError as exc:
-            self._count(exc.reason)
-            return
-        if state.agent_id != key_id:
-            self._count("id_mismatch")
+        state = self._decode_from(key_id, payload, wire.decode_state)
+        if state is None:
             return
         if key_id not in self._sources:
             self._count("not_neighbour")
@@ -268,13 +263,8 @@ class SupervisorEndpoint(_Endpoint):
 
     def _on_state(self, key: str, payload: bytes) -> None:
         key_id = self.keys.agent_id_of(key, "state")
-        try:
-            state = wire.decode_state(payload)
-        except WireError as exc:
-            self._count(exc.reason)
-            return
-        if key_id is None or state.agent_id != key_id:
-            self._count("id_mismatch")
+        state = self._decode_from(key_id, payload, wire.decode_state)
+        if state is None:
             return
         with self._cond:
             if not newer(state, self._states.get(key_id)):
@@ -286,13 +276,8 @@ class SupervisorEndpoint(_Endpoint):
 
     def _on_status(self, key: str, payload: bytes) -> None:
         key_id = self.keys.agent_id_of(key, "status")
-        try:
-            status = wire.decode_status(payload)
-        except WireError as exc:
-            self._count(exc.reason)
-            return
-        if key_id is None or status.agent_id != key_id:
-            self._count("id_mismatch")
+        status = self._decode_from(key_id, payload, wire.decode_status)
+        if status is None:
             return
         with self._cond:
             self._statuses[key_id] = status

@@ -101,7 +101,7 @@ def check_endpoint(endpoint: str, *, loopback_only: bool = True) -> str:
     """Return ``endpoint`` if it reads ``tcp|udp/<host>:<port>`` (loopback host unless allowed)."""
     match = _ENDPOINT_RE.fullmatch(endpoint) if isinstance(endpoint, str) else None
     if match is None:
-        raise EndpointError(f"zenoh endpoint {endpoint!r} must look like tcp/127.0.0.1:7447")
+        raise EndpointError(f"zenoh endpoint {endpoint!r} must look like tcp/127.0.0.1:PORT")
     if int(match["port"]) > 65535:
         raise EndpointError(f"zenoh endpoint {endpoint!r}: port must be at most 65535")
     if loopback_only and match["host"] not in _LOOPBACK_HOSTS:

@@ -28,7 +28,7 @@ def test_that_a_client_config_has_multicast_and_gossip_off_and_no_listener() -> 
 def test_that_a_router_config_listens_only_where_told_and_never_autoconnects() -> None:
     # given a router on a loopback port
     config = router_config(["tcp/127.0.0.1:7450"])
-    # when / then its listen list replaces Zenoh's default tcp/[::]:7447
+    # when / then its listen list replaces Zenoh's default (all interfaces, its well-known port)
     assert _get(config, "mode") == "router"
     assert _get(config, "listen/endpoints") == ["tcp/127.0.0.1:7450"]
     assert _get(config, "scouting/multicast/enabled") is False
@@ -54,7 +54,7 @@ def test_that_a_peer_gossips_only_when_asked() -> None:
         ({"mode": "client"}, "needs at least one connect endpoint"),
         ({"mode": "client", "connect": ("tcp/127.0.0.1:1",), "listen": ("tcp/127.0.0.1:0",)}, "does not listen"),
         ({"mode": "router"}, "needs at least one listen endpoint"),
-        ({"mode": "client", "connect": ("127.0.0.1:27447",)}, "must look like tcp/127.0.0.1:7447"),
+        ({"mode": "client", "connect": ("127.0.0.1:27447",)}, "must look like tcp/127.0.0.1:PORT"),
         ({"mode": "client", "connect": ("tcp/127.0.0.1:99999",)}, "port must be at most 65535"),
         ({"mode": "client", "connect": ("tcp/127.0.0.1:1",), "gossip": True}, "only applies to mode='peer'"),
         ({"mode": "broker", "connect": ("tcp/127.0.0.1:1",)}, "must be client, peer or router"),
