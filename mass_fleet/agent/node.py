@@ -258,13 +258,22 @@ class AgentNode:
         return self.scale
 
     def warm_up(self) -> None:
-        """Load the law's compiled kernel now: its first call must not stall the setpoint stream
-        in flight (a pause longer than COM_OF_LOSS_T makes PX4 leave offboard)."""
-        k, m = len(self.slots), len(self.s.obstacles)
-        me = Perception(np.zeros(2), np.zeros(2), 0.0, 1.0, np.zeros((m, 2)), np.ones(m), np.zeros(m, dtype=np.bool_))
+        """Load (or, right after an install, compile) every kernel a control tick calls, now: a first
+        call in flight stalls the setpoint stream, and a pause longer than COM_OF_LOSS_T makes PX4
+        leave offboard. Uses a throw-away sensor so the real noise stream is untouched."""
+        from mass_fleet.comms.messages import Disc, Gaussian, WorldTruth
+
+        m = len(self.s.obstacles)
+        truth = WorldTruth(0.0, (0.0, 0.0), (Gaussian(1.0, 1.0, 1.0),), tuple(Disc(5.0, 5.0, 1.0) for _ in range(m)))
+        sensors = SimulatedSensors(0, self.i, self.s.fleet.agent_count, 1.0, True, None)
+        reading = sensors.read(truth, np.zeros(2))
+        p = self.params
+        shrink_step(1.0, 1.0, reading.nearest_edge_m, p.shrink_zeta, p.shrink_d0_m, p.shrink_hysteresis_m,
+                    p.shrink_rate_per_s, p.period_s)
+        me = Perception(np.zeros(2), np.zeros(2), reading.psi, reading.source_range_m, reading.obstacle_centres_m,
+                        reading.obstacle_radii_m, reading.perceived)
         nbrs = neighbour_data(self.slots, self.slot_offsets, {}, 0.0)
         agent_tick(me, self.offset, nbrs, AgentMemory.zeros(), 1.0, self.params)
-        assert k == len(nbrs.valid)
 
     def _check_offboard(self) -> None:
         """Flying the law needs the vehicle in offboard (PX4) / guided (ArduPilot); a failsafe ends it."""
