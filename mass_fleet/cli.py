@@ -140,10 +140,18 @@ def sweep(scenario_file: Path, seeds: int, overrides: tuple[str, ...], out_dir: 
               help="realtime: wall clock, as a flight; lockstep: the world steps every process.")
 @click.option("--out", "out_dir", type=click.Path(path_type=Path),
               help="Output folder (must be new or empty) [default: runs/<scenario>-<clock>-<time>].")
+@click.option("--vehicles", type=click.Choice(["stubs", "external"]), default="stubs", show_default=True,
+              help="stubs: start sim-vehicles; external: start none and fly fleet.vehicles.urls "
+                   "(PX4/ArduPilot SITL, real airframes; realtime only).")
+@click.option("--zenoh-router", default=None, metavar="ENDPOINT",
+              help="Connect through this Zenoh router (mass-fleet router) instead of one inside this process.")
+@click.option("--restart-agents", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Start a companion that dies in flight again, up to this many times (it re-joins the fleet).")
 @set_option
 @click.option("--echo", is_flag=True, help="Also print every process's log lines, prefixed with its name.")
 @_friendly_errors
-def up(scenario_file: Path, clock: str, out_dir: Path | None, overrides: tuple[str, ...], echo: bool) -> None:
+def up(scenario_file: Path, clock: str, out_dir: Path | None, vehicles: str, zenoh_router: str | None,
+       restart_agents: int, overrides: tuple[str, ...], echo: bool) -> None:
     """Bring the whole fleet up on this machine: vehicles, world, one companion per agent."""
     import time
 
@@ -155,13 +163,12 @@ def up(scenario_file: Path, clock: str, out_dir: Path | None, overrides: tuple[s
 
     scenario = load_scenario(scenario_file, overrides)
     out_dir = out_dir or Path("runs") / f"{scenario.name}-{clock}-{time.strftime('%Y%m%d-%H%M%S')}"
-    outcome = run_fleet(scenario_file, overrides, clock, out_dir, options=FleetOptions(echo=echo))  # type: ignore[arg-type]
-    extra: dict[str, object] = {"outcome": outcome.outcome}  # the fleet id (random) is in run.json
-    if outcome.failed_process:
-        extra["failed_process"] = outcome.failed_process
-        extra["error"] = outcome.error
+    options = FleetOptions(echo=echo, vehicles=vehicles, zenoh_router=zenoh_router,  # type: ignore[arg-type]
+                           restart_agents=restart_agents)
+    outcome = run_fleet(scenario_file, overrides, clock, out_dir, options=options)  # type: ignore[arg-type]
     try:
-        figures, written = write_fleet_outputs(scenario, out_dir, clock, build.start_positions(scenario), extra)
+        figures, written = write_fleet_outputs(scenario, out_dir, clock, build.vehicle_origins(scenario),
+                                               outcome.result_extra())
     except ResultError as exc:
         click.echo(f"mass-fleet: no result: {exc}", err=True)
         figures, written = None, []
@@ -208,16 +215,19 @@ clock_option = click.option("--clock", type=click.Choice(["realtime", "lockstep"
 @click.argument("scenario_file", type=click.Path(path_type=Path))
 @click.option("--id", "agent_id", type=click.IntRange(min=1), required=True, help="Agent number (1 = the leader).")
 @click.option("--vehicle", "vehicle_url", default=None,
-              help="MAVLink URL of this agent's vehicle [default: udpin://127.0.0.1:(14540+id-1), PX4 SITL's API link].")
+              help="MAVLink URL of this agent's vehicle [default: fleet.vehicles.urls, else "
+                   "udpin://127.0.0.1:(14540+id-1), PX4 SITL's API link].")
 @zenoh_option
 @fleet_option
 @clock_option
-@click.option("--spawn", default=None, help="N,E of the vehicle's local origin in the fleet frame [default: the agent's start].")
+@click.option("--spawn", default=None,
+              help="N,E of the vehicle's local origin in the fleet frame [default: fleet.vehicles.origins_m, else the agent's start].")
+@click.option("--tlog", type=click.Path(path_type=Path), default=None, help="Also log the vehicle link to this .tlog file.")
 @set_option
 @click.option("--log-level", default="info", show_default=True)
 @_friendly_errors
 def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_endpoint: str, fleet: str | None,
-          clock: str, spawn: str | None, overrides: tuple[str, ...], log_level: str) -> None:
+          clock: str, spawn: str | None, tlog: Path | None, overrides: tuple[str, ...], log_level: str) -> None:
     """One agent's companion process: bring the vehicle up, fly the law with the neighbours, land."""
     from mass_fleet.agent.node import AgentConfig, AgentNode
     from mass_fleet.comms.zenoh_bus import ZenohBus
@@ -230,8 +240,12 @@ def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_end
     if agent_id > scenario.fleet.agent_count:
         raise click.BadParameter(f"the scenario has agents 1..{scenario.fleet.agent_count}", param_hint="--id")
     start = build.start_positions(scenario)[agent_id - 1]
-    config = AgentConfig(agent_id, vehicle_url or f"udpin://127.0.0.1:{14540 + agent_id - 1}", clock,  # type: ignore[arg-type]
-                         _spawn(spawn) or (float(start[0]), float(start[1])))
+    origin = build.vehicle_origins(scenario)[agent_id - 1]
+    urls = scenario.fleet.vehicles.urls
+    default_url = urls[agent_id - 1] if urls else f"udpin://127.0.0.1:{14540 + agent_id - 1}"
+    config = AgentConfig(agent_id, vehicle_url or default_url, clock,  # type: ignore[arg-type]
+                         _spawn(spawn) or (float(origin[0]), float(origin[1])),
+                         start_m=(float(start[0]), float(start[1])), tlog=tlog)
     with ZenohBus.open(client_endpoint(zenoh_endpoint)) as bus:
         node = AgentNode(scenario, config, bus, fleet or scenario.name)
         try:
@@ -258,14 +272,26 @@ def world(scenario_file: Path, zenoh_endpoint: str, fleet: str | None, clock: st
     from mass_fleet.comms.zenoh_bus import ZenohBus
     from mass_fleet.comms.zenoh_config import client_endpoint
     from mass_fleet.config.loader import load_scenario
-    from mass_fleet.world.conductor import run_world
+    import signal
+
+    from mass_fleet.world.conductor import WorldStopped, run_world
     from mass_fleet.world.vehicle_control import VehicleControl
 
     _logging(log_level)
     scenario = load_scenario(scenario_file, overrides)
     control = VehicleControl(vehicles_control) if vehicles_control else None
-    with ZenohBus.open(client_endpoint(zenoh_endpoint)) as bus:
-        record = run_world(scenario, bus, fleet or scenario.name, clock, control, out_dir)  # type: ignore[arg-type]
+
+    def stop(signum: int, _frame: object) -> None:
+        raise WorldStopped(signal.Signals(signum).name)
+
+    signal.signal(signal.SIGTERM, stop)  # the supervisor stops us so: still write world.json
+    signal.signal(signal.SIGINT, stop)
+    try:
+        with ZenohBus.open(client_endpoint(zenoh_endpoint)) as bus:
+            record = run_world(scenario, bus, fleet or scenario.name, clock, control, out_dir)  # type: ignore[arg-type]
+    except WorldStopped as exc:
+        click.echo(f"world: stopped by {exc}; world.json written", err=True)
+        sys.exit(143)
     click.echo(f"world: run over ({record.end_reason}) at t = {record.end_t_s:.2f} s, {record.ticks} ticks, "
                f"{record.wall_s:.1f} s wall")
 

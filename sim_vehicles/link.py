@@ -28,12 +28,19 @@ MAX_DATAGRAMS_PER_POLL = 256
 class TlogWriter:
     """pymavlink .tlog: each frame prefixed by a big-endian uint64 unix time in microseconds."""
 
+    flush_every_s = 0.25
+    """Wall seconds between flushes: a crashed simulator loses at most this much of each tlog."""
+
     def __init__(self, path: str) -> None:
         self.path = path
         self._file: BinaryIO = open(path, "wb")  # noqa: SIM115 - closed by close()
+        self._flushed = time.monotonic()
 
     def write(self, frame: bytes) -> None:
         self._file.write(struct.pack(">Q", int(time.time() * 1e6)) + frame)
+        if (now := time.monotonic()) - self._flushed >= self.flush_every_s:
+            self._file.flush()
+            self._flushed = now
 
     def close(self) -> None:
         if not self._file.closed:

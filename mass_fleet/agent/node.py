@@ -18,6 +18,7 @@ import os
 import selectors
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable, Literal
 
 import numpy as np
@@ -89,6 +90,10 @@ class AgentConfig:
     """Where the vehicle's LOCAL_NED origin sits in the fleet frame (its spawn point)."""
     neighbour_timeout_s: float = 2.0
     ready_timeout_s: float = 120.0
+    start_m: tuple[float, float] | None = None
+    """Fleet-frame release point (None: the spawn, where the built-in stubs put each vehicle)."""
+    tlog: Path | None = None
+    """Keep a .tlog of the vehicle link here (external vehicles; the stubs keep their own)."""
 
 
 class AgentNode:
@@ -112,7 +117,7 @@ class AgentNode:
         # for on the bus's condition, so they need not wake it
         self.bus = bus.agent_endpoint(fleet, self.i, self.slots, leader_id=leader, on_update=self.wakeup.poke,
                                       hook_on_states=False)
-        self.client = VehicleClient(config.vehicle_url)
+        self.client = VehicleClient(config.vehicle_url, tlog=config.tlog)
         if config.clock == "lockstep":
             self.client.setpoint_stamp_ms = lambda: 0
         self.selector = selectors.DefaultSelector()
@@ -206,10 +211,21 @@ class AgentNode:
                                extra_intervals_hz=tuple((m, -1.0) for m in _UNNEEDED_STREAMS),
                                xy_vel_max_m_s=self.s.fleet.limits.speed_max_m_s,
                                acc_hor_max_m_s2=self.s.fleet.limits.accel_max_m_s2)
-        self.machine = BringUp(self.client, Target(self.altitude, 0.0, 0.0), config, self._on_status)
+        start = self.spawn if self.cfg.start_m is None else np.array(self.cfg.start_m, dtype=float)
+        north, east = (float(x) for x in start - self.spawn)  # the release point in the vehicle's LOCAL_NED
+        self.machine = BringUp(self.client, Target(self.altitude, north, east), config, self._on_status,
+                               join_in_flight=self._fleet_in_flight)
         self._set_phase(AgentPhase.CONNECT)
         self._run_machine(self.machine, lambda: self.machine.ready, self.cfg.ready_timeout_s)
         self._set_phase(AgentPhase.READY)
+
+    def _fleet_in_flight(self) -> bool:
+        """The world released the fleet before we were ready: we are a restarted companion."""
+        tick = self.bus.latest_tick()
+        joining = tick is not None and tick.released and not tick.finished
+        if joining and self.cfg.clock == "lockstep":
+            raise AgentError(f"agent {self.i}: the fleet is already flying in lockstep, which cannot wait for a late companion")
+        return joining
 
     def hold_until_release(self) -> ClockTick:
         """READY: keep the vehicle in place (streaming) until the world releases the fleet."""

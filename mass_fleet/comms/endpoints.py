@@ -14,6 +14,7 @@ Accepted samples are counted under ``accepted``.
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable, Iterable
 from functools import partial
@@ -24,6 +25,8 @@ from mass_fleet.comms.errors import BusUsageError, WireError
 from mass_fleet.comms.keys import validate_agent_id
 from mass_fleet.comms.messages import AgentState, AgentStatus, ClockTick, WorldTruth
 from mass_fleet.comms.transport import Transport
+
+_log = logging.getLogger(__name__)
 
 __all__ = ["AgentEndpoint", "Clock", "OnUpdate", "Received", "SupervisorEndpoint", "WorldEndpoint"]
 
@@ -164,6 +167,8 @@ class AgentEndpoint(_Endpoint):
         self._changed(hook=self._hook_on_states)
 
     def _on_alive(self, key_id: int, _key: str, alive: bool) -> None:
+        if key_id in self.neighbours:  # the moment a neighbour's liveliness token comes or goes
+            _log.info("agent %d: neighbour %d %s", self.agent_id, key_id, "alive" if alive else "gone (liveliness)")
         with self._cond:
             if alive:
                 self._alive.add(key_id)

@@ -15,6 +15,7 @@ from mass_fleet.core.world import ObstacleParams, Obstacles, SourceField, Source
 __all__ = [
     "Graph", "formation_offsets", "law_params", "obstacles", "scenario_graph", "sensing_range_m", "source_field",
     "start_positions",
+    "vehicle_origins",
 ]
 
 
@@ -99,6 +100,16 @@ def formation_offsets(scenario: Scenario) -> np.ndarray:
 def start_positions(scenario: Scenario) -> np.ndarray:
     """``(N, 2)`` agent positions at release."""
     return np.array(scenario.fleet.start_m, dtype=float) + formation_offsets(scenario)
+
+
+def vehicle_origins(scenario: Scenario) -> np.ndarray:
+    """``(N, 2)`` fleet-frame position of each vehicle's LOCAL_NED origin (where it booted).
+
+    The built-in stubs spawn each vehicle under its agent's start point; external vehicles do so
+    too unless ``fleet.vehicles.origins_m`` says where they are.
+    """
+    origins = scenario.fleet.vehicles.origins_m
+    return start_positions(scenario) if origins is None else np.array(origins, dtype=float)
 
 
 def sensing_range_m(scenario: Scenario) -> float:

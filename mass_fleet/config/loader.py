@@ -178,6 +178,7 @@ def _semantic_problems(scenario: Scenario) -> list[tuple[tuple[PathPart, ...], s
         cut = sorted(i + 1 for i in range(n) if i not in reached)
         problems.append((("fleet", "edges"), f"graph is not connected: agents {cut} cannot reach agent 1"))
         return problems
+    problems.extend(_vehicle_problems(scenario))
     run = scenario.run
     ratio = run.control_period_s / run.dt_s
     if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
@@ -204,6 +205,23 @@ def _semantic_problems(scenario: Scenario) -> list[tuple[tuple[PathPart, ...], s
     for k, o in enumerate(scenario.obstacles):
         if o.end_m is not None and math.hypot(*o.velocity_m_s) == 0:
             problems.append((("obstacles", k, "end_m"), "end_m given for an obstacle that does not move"))
+    return problems
+
+
+def _vehicle_problems(scenario: Scenario) -> list[tuple[tuple[PathPart, ...], str]]:
+    """``fleet.vehicles``: one URL (that parses) and at most one origin per agent."""
+    from mass_fleet.mavlink.urls import parse_vehicle_url
+
+    vehicles, n = scenario.fleet.vehicles, scenario.fleet.agent_count
+    problems: list[tuple[tuple[PathPart, ...], str]] = []
+    for key, items in (("urls", vehicles.urls), ("origins_m", vehicles.origins_m)):
+        if items is not None and len(items) != n:
+            problems.append((("fleet", "vehicles", key), f"{len(items)} entries for {n} agents (one per agent)"))
+    for k, url in enumerate(vehicles.urls or []):
+        try:
+            parse_vehicle_url(url)
+        except ValueError as exc:
+            problems.append((("fleet", "vehicles", "urls", k), str(exc)))
     return problems
 
 

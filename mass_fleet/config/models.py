@@ -82,6 +82,23 @@ class LimitsSpec(_Section):
     speed_max_m_s: PositiveReal = 5.0
 
 
+class VehiclesSpec(_Section):
+    """*Project key* ``fleet.vehicles``: what each agent flies.
+
+    ``mass-fleet up`` starts the built-in stubs (``sim-vehicles``) unless ``--vehicles external``;
+    then it starts no vehicle and each companion connects to ``urls[i-1]`` (PX4 SITL, ArduPilot
+    SITL, a real autopilot). The companion tells PX4 from ArduPilot by its HEARTBEAT.
+    """
+
+    autopilot: Literal["px4", "ardupilot"] = "px4"
+    """Profile of the built-in stubs (``sim-vehicles --autopilot``); external vehicles are detected."""
+    urls: list[Annotated[str, Strict()]] | None = None
+    """One MAVLink URL per agent, agent 1 first (``udpin://127.0.0.1:14541``, ``tcp://127.0.0.1:5760``)."""
+    origins_m: list[Vec2] | None = None
+    """Fleet-frame (north, east) of each external vehicle's LOCAL_NED origin, i.e. where it booted;
+    omitted: each booted under its agent's start point (``fleet.start_m + formation_m[i]``)."""
+
+
 class FleetSpec(_Section):
     altitude_m: PositiveReal = 10.0
     formation_m: Annotated[list[Vec2], Field(min_length=2)]
@@ -95,6 +112,7 @@ class FleetSpec(_Section):
     """Neighbour data older than this counts as missing."""
     sensing_range_m: PositiveReal | None = None
     """*Project key*: obstacles whose edge is farther than this are not perceived; null = all."""
+    vehicles: VehiclesSpec = VehiclesSpec()
 
     @property
     def agent_count(self) -> int:

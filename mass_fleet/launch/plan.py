@@ -13,9 +13,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from mass_fleet.config import build
 from mass_fleet.config.models import Scenario
 
 FleetClock = Literal["realtime", "lockstep"]
+VehicleSource = Literal["stubs", "external"]
+"""``stubs``: start ``sim-vehicles``; ``external``: start none, fly what ``fleet.vehicles.urls`` names."""
 
 SIM_CLOCK: dict[str, str] = {"realtime": "realtime", "lockstep": "external"}
 """``sim-vehicles --clock`` for each fleet clock: in lockstep the world steps the vehicles."""
@@ -38,10 +41,21 @@ class FleetPlan:
     """Vehicle of agent i streams to ``127.0.0.1:(api_base_port + i - 1)``, where agent i listens."""
     out_dir: Path
     python: str = sys.executable
+    vehicles: VehicleSource = "stubs"
+    external_urls: tuple[str, ...] = ()
+    """``vehicles="external"``: agent i's vehicle is ``external_urls[i-1]`` (``fleet.vehicles.urls``)."""
+    stub_autopilot: str = "px4"
+    """Profile of the built-in stubs (``fleet.vehicles.autopilot``)."""
 
     def vehicle_url(self, agent_id: int) -> str:
-        """The MAVLink URL agent ``agent_id`` (1-based) listens on."""
+        """The MAVLink URL agent ``agent_id`` (1-based) connects to."""
+        if self.vehicles == "external":
+            return self.external_urls[agent_id - 1]
         return f"udpin://127.0.0.1:{self.api_base_port + agent_id - 1}"
+
+    def agent_tlog(self, agent_id: int) -> Path:
+        """External vehicles: the companion keeps the tlog (the stubs keep their own otherwise)."""
+        return self.tlog_dir / f"agent-{agent_id}.tlog"
 
     @property
     def log_dir(self) -> Path:
@@ -61,9 +75,9 @@ class FleetPlan:
 
 
 def spawn_positions(scenario: Scenario) -> tuple[tuple[float, float], ...]:
-    """Agent i's vehicle spawns (on the ground) under its release point ``start_m + formation_m[i]``."""
-    cn, ce = scenario.fleet.start_m
-    return tuple((cn + dn, ce + de) for dn, de in scenario.fleet.formation_m)
+    """Where agent i's vehicle boots, in the fleet frame: under its release point
+    ``start_m + formation_m[i]`` unless ``fleet.vehicles.origins_m`` says otherwise."""
+    return tuple((float(n), float(e)) for n, e in build.vehicle_origins(scenario))
 
 
 SIM_VEHICLES_MAIN = ("-m", "sim_vehicles")
@@ -89,7 +103,7 @@ class FleetCommands:
     def sim_vehicles(self, plan: FleetPlan) -> list[str]:
         return [
             plan.python, *SIM_VEHICLES_MAIN,
-            "--count", str(plan.agent_count),
+            "--count", str(plan.agent_count), "--autopilot", plan.stub_autopilot,
             "--api-port", str(plan.api_base_port), "--api-bind-port", "0",
             "--gcs-port", "0", "--sysid-base", "1",
             *[f"--start={_pair(s)}" for s in plan.spawns_m],
@@ -97,11 +111,12 @@ class FleetCommands:
             "--tlog", str(plan.tlog_dir), "--truth-log", str(plan.truth_log),
         ]
 
-    def world(self, plan: FleetPlan, vehicles_control: str) -> list[str]:
+    def world(self, plan: FleetPlan, vehicles_control: str | None) -> list[str]:
+        control = [] if vehicles_control is None else ["--vehicles-control", vehicles_control]
         return [
             plan.python, "-m", "mass_fleet.cli", "world", str(plan.scenario_path),
             "--fleet", plan.fleet, "--zenoh", plan.zenoh_endpoint, "--clock", plan.clock,
-            "--vehicles-control", vehicles_control, "--out", str(plan.out_dir),
+            *control, "--out", str(plan.out_dir),
             *_set_args(plan.overrides),
         ]
 
@@ -111,5 +126,6 @@ class FleetCommands:
             "--id", str(agent_id), "--fleet", plan.fleet, "--zenoh", plan.zenoh_endpoint,
             "--vehicle", plan.vehicle_url(agent_id), "--clock", plan.clock,
             f"--spawn={_pair(plan.spawns_m[agent_id - 1])}",
+            *(["--tlog", str(plan.agent_tlog(agent_id))] if plan.vehicles == "external" else []),
             *_set_args(plan.overrides),
         ]

@@ -1,10 +1,16 @@
 """``mass-fleet up``: start every process of one fleet on this machine, watch it, end it, record it.
 
-Order of bring-up: the Zenoh router (in this process) and the supervisor endpoint on it;
-``sim-vehicles`` (waits for its ``ready`` line and reads its ``control HOST:PORT`` line); the world;
+Order of bring-up: the Zenoh router (in this process; or a client session of an outside router,
+``--zenoh-router``) and the supervisor endpoint on it; ``sim-vehicles`` (waits for its ``ready``
+line and reads its ``control HOST:PORT`` line; skipped with ``--vehicles external``); the world;
 one companion per agent. Then the run is watched until the world exits 0 (normal end: the agents
 get ``drain_timeout_s`` to land and exit by themselves), any child fails (exits non-zero, or
 sim-vehicles exits at all), the agents do not all come alive on Zenoh in time, or Ctrl-C/SIGTERM.
+
+A companion that dies after release is a fault the fleet flies through, as it would in the air:
+its vehicle fails safe, its neighbours carry on without it, the run goes on (``restart_agents``
+starts it again, and it re-joins). When sim-vehicles dies, the companions get
+``vehicle_loss_grace_s`` to notice and report it before everything is stopped.
 Whatever happens, every child is stopped (agents and world, then sim-vehicles: SIGTERM, SIGKILL
 after ``grace_s``), the router is closed and ``<out>/run.json`` is written. Nothing a child wrote
 is ever deleted, and an out dir that is not empty is refused rather than overwritten.
@@ -31,7 +37,7 @@ from rich.live import Live
 
 from mass_fleet.config.loader import load_scenario
 from mass_fleet.launch.errors import ChildError, LaunchError
-from mass_fleet.launch.plan import FleetClock, FleetCommands, FleetPlan, spawn_positions
+from mass_fleet.launch.plan import FleetClock, FleetCommands, FleetPlan, VehicleSource, spawn_positions
 from mass_fleet.launch.ports import new_fleet_id, reserve_udp_block
 from mass_fleet.launch.processes import Child, ChildRecord, ProcessRunner
 from mass_fleet.launch.progress import FleetView, plain_line, render_table
@@ -68,6 +74,14 @@ class FleetOptions:
     """Also print every child's output, prefixed ``[name]``."""
     handle_signals: bool = True
     """Turn SIGINT/SIGTERM into an orderly stop (only possible in the main thread)."""
+    vehicles: VehicleSource = "stubs"
+    """``external``: start no sim-vehicles; the companions fly ``fleet.vehicles.urls`` (realtime only)."""
+    zenoh_router: str | None = None
+    """Use this outside Zenoh router (``mass-fleet router``) instead of one in this process."""
+    restart_agents: int = 0
+    """How many times a companion that dies after release is started again (it re-joins in flight)."""
+    vehicle_loss_grace_s: float = 6.0
+    """After sim-vehicles dies: how long the companions get to report the loss before the stop."""
 
 
 @dataclass
@@ -91,6 +105,24 @@ class FleetOutcome:
     def world_json(self) -> Path | None:
         path = self.out_dir / "world.json"
         return path if path.exists() else None
+
+    notes: list[str] = field(default_factory=list)
+    """Faults the fleet flew through (a companion lost in flight, restarted, ...)."""
+    agent_reports: dict[int, str] = field(default_factory=dict)
+    """Agents that reported a failure, with their last status text."""
+
+    def result_extra(self) -> dict[str, Any]:
+        """What result.json says about how the run went (the fleet id, random, is in run.json)."""
+        extra: dict[str, Any] = {"outcome": self.outcome}
+        if self.failed_process:
+            extra["failed_process"] = self.failed_process
+        if self.error:
+            extra["error"] = self.error
+        if self.notes:
+            extra["notes"] = self.notes
+        if self.agent_reports:
+            extra["agent_reports"] = {str(k): v for k, v in sorted(self.agent_reports.items())}
+        return extra
 
     @property
     def exit_code(self) -> int:
@@ -121,11 +153,19 @@ async def run_fleet_async(scenario_path: str | Path, overrides: Sequence[str], c
     """
     if clock not in ("realtime", "lockstep"):
         raise LaunchError(f"clock {clock!r} must be realtime or lockstep")
+    options = options or FleetOptions()
     scenario = load_scenario(scenario_path, overrides)
+    if options.vehicles == "external":
+        if clock == "lockstep":
+            raise LaunchError("external vehicles keep their own clock: use --clock realtime with --vehicles external")
+        if scenario.fleet.vehicles.urls is None:
+            raise LaunchError(f"{scenario_path}: --vehicles external needs fleet.vehicles.urls, one MAVLink URL per agent")
     out = prepare_out_dir(Path(out_dir))
     run = _FleetRun(Path(scenario_path).absolute(), tuple(overrides), clock, out, scenario.fleet.agent_count,
                     spawn_positions(scenario), scenario.run.duration_s, scenario.name,
-                    options or FleetOptions(), commands or FleetCommands(), console or Console())
+                    options, commands or FleetCommands(), console or Console())
+    run.external_urls = tuple(scenario.fleet.vehicles.urls or ())
+    run.stub_autopilot = scenario.fleet.vehicles.autopilot
     return await run.run()
 
 
@@ -157,11 +197,19 @@ class _FleetRun:
         self.error: str | None = None
         self.last_lines: list[str] = []
         self.notes: list[str] = []
+        self.external_urls: tuple[str, ...] = ()
+        self.stub_autopilot = "px4"
+        self.restarts: dict[int, int] = {}
+        self.died_in_flight: list[str] = []
+        """agent id -> times started again after dying in flight."""
+        self.vehicles_lost_at: float | None = None
         self.interrupted = asyncio.Event()
         self.signal_name: str | None = None
         self.runner = ProcessRunner(out_dir / "logs", echo=self._echo if options.echo else None, t0=self.t0)
         self.bus: Any = None
         self.view: FleetView | None = None
+        self._pending_restarts: list[asyncio.Future[Any]] = []
+        self._reports: dict[int, str] = {}
         self.live: Live | None = None
 
     # -- the run ------------------------------------------------------------------------------
@@ -193,14 +241,18 @@ class _FleetRun:
                 self._write_run_json()
         assert self.outcome is not None
         return FleetOutcome(self.outcome, self.fleet, self.out_dir, self.runner.records, self.failed_process,
-                            self.error, self.last_lines)
+                            self.error, self.last_lines, list(self.notes), self._reports)
 
     async def _open_bus(self) -> None:
-        """The in-process router, and the supervisor's endpoint over that same session."""
+        """The in-process router (or a client of the outside one), and the supervisor's endpoint on it."""
         from mass_fleet.comms.zenoh_bus import ZenohBus
 
-        self.endpoint, router = await asyncio.to_thread(_open_router)
-        self.bus = ZenohBus(router)
+        if self.options.zenoh_router is not None:
+            self.endpoint = self.options.zenoh_router
+            session = await asyncio.to_thread(_open_client, self.endpoint)
+        else:
+            self.endpoint, session = await asyncio.to_thread(_open_router)
+        self.bus = ZenohBus(session)
         self.view = FleetView(self.bus, self.fleet, self.agent_count)
 
     async def _bring_up(self) -> None:
@@ -208,11 +260,14 @@ class _FleetRun:
         with reserve_udp_block(self.agent_count) as api_block:
             self.api_base_port = api_block.base
             self.plan = FleetPlan(self.fleet, self.endpoint, self.clock, self.scenario_path, self.overrides,
-                                  self.agent_count, self.spawns, api_block.base, self.out_dir)
+                                  self.agent_count, self.spawns, api_block.base, self.out_dir,
+                                  vehicles=self.options.vehicles, external_urls=self.external_urls,
+                                  stub_autopilot=self.stub_autopilot)
             self._write_run_json()
-            sim = await self._start("sim-vehicles", "sim-vehicles", self.commands.sim_vehicles(self.plan))
-            await sim.wait_for_line(READY_RE, self.options.ready_timeout_s)
-            self.vehicles_control = parse_control(sim)
+            if self.options.vehicles == "stubs":
+                sim = await self._start("sim-vehicles", "sim-vehicles", self.commands.sim_vehicles(self.plan))
+                await sim.wait_for_line(READY_RE, self.options.ready_timeout_s)
+                self.vehicles_control = parse_control(sim)
             await self._start("world", "world", self.commands.world(self.plan, self.vehicles_control))
             api_block.release()  # the agents bind these ports now
             for agent_id in range(1, self.agent_count + 1):
@@ -242,7 +297,8 @@ class _FleetRun:
             self.live = live
             try:
                 while True:
-                    wake = min(d for d in (next_line, run_deadline, alive_deadline, drain_deadline) if d is not None)
+                    lost = None if self.vehicles_lost_at is None else self.vehicles_lost_at + opts.vehicle_loss_grace_s
+                    wake = min(d for d in (next_line, run_deadline, alive_deadline, drain_deadline, lost) if d is not None)
                     await asyncio.wait({get_exit, interrupt}, timeout=max(0.0, wake - time.monotonic()),
                                        return_when=asyncio.FIRST_COMPLETED)
                     if interrupt.done():
@@ -258,7 +314,18 @@ class _FleetRun:
                     if self.outcome is not None:
                         return
                     now = time.monotonic()
+                    if self.vehicles_lost_at is not None:
+                        agents_up = [c for c in self.runner.running() if c.record.role == "agent"]
+                        if not agents_up or now >= self.vehicles_lost_at + opts.vehicle_loss_grace_s:
+                            self._finish("failed", "sim-vehicles", self._vehicle_loss_error(),
+                                         self._sim_vehicles_lines())
+                            return
+                        continue
                     agents_left = [c for c in self.runner.running() if c.record.role == "agent"]
+                    landed = any(c.record.role == "agent" and c.record.exit_code == 0 for c in self.runner.children)
+                    if not agents_left and self.died_in_flight and not landed and drain_deadline is None \
+                            and self.restarts_pending == 0:
+                        raise LaunchError(f"no companion left flying ({', '.join(self.died_in_flight)} died in flight)")
                     if drain_deadline is not None and (not agents_left or now >= drain_deadline):
                         if agents_left:
                             self.notes.append(f"agents still running {opts.drain_timeout_s:g} s after the world "
@@ -292,11 +359,63 @@ class _FleetRun:
             return False
         if role == "world" and code == 0:
             return True
-        if code != 0 or role == "sim-vehicles":
+        if role == "sim-vehicles":
+            if self.vehicles_lost_at is None:  # let the companions notice and say so, then stop
+                self.vehicles_lost_at = time.monotonic()
+                self.notes.append(f"sim-vehicles exited with code {code} during the run")
+            return False
+        if role == "agent" and self.vehicles_lost_at is not None:
+            return False  # its report of the lost vehicle is in its status and log
+        if role == "agent" and code != 0 and self._released():
+            self._agent_died_in_flight(child)
+            return False
+        if code != 0:
             self._finish("failed", child.name, f"{child.name} exited with code {code}", child.last_lines())
         return False
 
+    @property
+    def restarts_pending(self) -> int:
+        return sum(1 for f in self._pending_restarts if not f.done())
+
+    def _released(self) -> bool:
+        """Agents publish states only after the world's release."""
+        return self.view is not None and bool(self.view.endpoint.snapshot())
+
+    def _agent_died_in_flight(self, child: Child) -> None:
+        """A companion lost in flight: note it; start it again if allowed (it re-joins)."""
+        agent_id = child.record.agent_id
+        assert agent_id is not None and self.plan is not None
+        self.died_in_flight.append(child.name)
+        done = self.restarts.get(agent_id, 0)
+        self.notes.append(f"{child.name} exited with code {child.record.exit_code} in flight"
+                          + ("; restarting it" if done < self.options.restart_agents else "; the fleet flies on without it"))
+        if done < self.options.restart_agents:
+            self.restarts[agent_id] = done + 1
+            self._pending_restarts.append(asyncio.ensure_future(
+                self._start(f"agent-{agent_id}.restart{done + 1}", "agent", self.commands.agent(self.plan, agent_id),
+                            agent_id=agent_id)))
+
+    def _vehicle_loss_error(self) -> str:
+        sim = next((c for c in self.runner.children if c.record.role == "sim-vehicles"), None)
+        code = sim.record.exit_code if sim is not None else None
+        reports = self.agent_reports()
+        said = "; ".join(f"agent {i}: {text}" for i, text in sorted(reports.items()))
+        return f"sim-vehicles exited with code {code} during the run" + (f" ({said})" if said else "")
+
+    def _sim_vehicles_lines(self) -> list[str]:
+        sim = next((c for c in self.runner.children if c.record.role == "sim-vehicles"), None)
+        return sim.last_lines() if sim is not None else []
+
+    def agent_reports(self) -> dict[int, str]:
+        """The last status text of every agent that reported a failure (phase FAILED)."""
+        from mass_fleet.agent.phase import AgentPhase
+
+        if self.view is None or self.view.endpoint.closed:
+            return self._reports
+        return {i: s.text for i, s in self.view.endpoint.statuses().items() if s.phase == int(AgentPhase.FAILED) and s.text}
+
     async def _shutdown(self) -> None:
+        self._reports = self.agent_reports()  # before the endpoint closes
         try:
             await self.runner.stop_all(self.options.grace_s, STOP_ORDER)
         finally:
@@ -370,7 +489,9 @@ class _FleetRun:
             "started_at": self.started_at, "ended_at": _now_iso() if self.outcome is not None else None,
             "processes": [record.to_json() for record in self.runner.records],
             "outcome": self.outcome or "running", "failed_process": self.failed_process, "error": self.error,
-            "last_lines": self.last_lines, "notes": self.notes,
+            "last_lines": self.last_lines, "notes": self.notes, "vehicles": self.options.vehicles,
+            "agent_restarts": {str(k): v for k, v in self.restarts.items()}, "agent_reports":
+                {str(k): v for k, v in self.agent_reports().items()},
         }
         path = self.out_dir / "run.json"
         tmp = path.with_suffix(".json.tmp")
@@ -401,6 +522,18 @@ def _open_router(attempts: int = 5) -> tuple[str, Any]:
         except zenoh.ZError as exc:
             last = exc
     raise LaunchError(f"cannot open the zenoh router on 127.0.0.1: {last}")
+
+
+def _open_client(endpoint: str) -> Any:
+    """A client session of an outside router (``mass-fleet router``)."""
+    import zenoh
+
+    from mass_fleet.comms.zenoh_config import client_endpoint
+
+    try:
+        return zenoh.open(client_endpoint(endpoint).to_config())
+    except zenoh.ZError as exc:
+        raise LaunchError(f"cannot reach the zenoh router at {endpoint}: {exc}") from None
 
 
 def _now_iso() -> str:

@@ -301,9 +301,12 @@ class BringUp(_Machine):
     terminal = (Phase.READY,)
 
     def __init__(self, client: VehicleClient, target: Target, config: BringUpConfig = BringUpConfig(),
-                 on_status: StatusCallback | None = None) -> None:
+                 on_status: StatusCallback | None = None, join_in_flight: Callable[[], bool] | None = None) -> None:
+        """``join_in_flight()`` True (a companion restarted while its fleet flies): READY where the
+        vehicle is once at altitude, instead of flying back to ``target``'s start position."""
         super().__init__(client, config, on_status, Phase.CONNECT)
         self.target = target
+        self._join_in_flight = join_in_flight
         self._yaw = target.yaw_rad
         self._config_queue: list[Callable[[], PendingCommand | PendingParam]] = []
         self._config_current: PendingCommand | PendingParam | None = None
@@ -452,6 +455,11 @@ class BringUp(_Machine):
         self._require_armed()
         pos = self._fresh_position(now)
         if pos is None:
+            return
+        if self._join_in_flight is not None and self._join_in_flight():
+            self._vel_cmd = (0.0, 0.0, self._z_cmd(pos))
+            self._enter(Phase.READY, now, f"READY at N {pos.north_m:.2f} E {pos.east_m:.2f} "
+                                          f"alt {-pos.down_m:.2f} m; joining the fleet in flight")
             return
         cfg = self.config
         en, ee = self.target.north_m - pos.north_m, self.target.east_m - pos.east_m

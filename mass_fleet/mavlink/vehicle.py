@@ -29,6 +29,7 @@ import time
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink.mavutil is imported: MAVLink 2 framing
@@ -39,6 +40,7 @@ from mass_fleet.mavlink.autopilots import AutopilotQuirks, quirks_for  # noqa: E
 from mass_fleet.mavlink.errors import (LinkError, LinkTimeout, MavlinkError, NotConnected,  # noqa: E402
                                        ParamRejected, UnsupportedAutopilot, VehicleLost, VehicleRejected)
 from mass_fleet.mavlink.messages import CommandSpec, MessageSpec  # noqa: E402
+from mass_fleet.mavlink.tlog import Tlog  # noqa: E402
 from mass_fleet.mavlink.urls import VehicleUrl, parse_vehicle_url  # noqa: E402
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # mavutil was imported before us without MAVLINK20
@@ -193,6 +195,8 @@ class VehicleClient:
         Accept only this vehicle (None: lock onto the first autopilot HEARTBEAT).
     source_system
         Our sysid (None: the vehicle's sysid once known, the MAVSDK companion convention).
+    tlog
+        Also log every valid frame in and out to this ``.tlog`` file.
     """
 
     def __init__(self, url: str | VehicleUrl, *, clock: Clock = time.monotonic, expected_sysid: int | None = None,
@@ -200,7 +204,8 @@ class VehicleClient:
                  heartbeat_timeout_s: float = 3.0, command_timeout_s: float = 0.5, command_retries: int = 3,
                  companion_heartbeat_hz: float = 1.0, statustext_keep: int = 100,
                  quirks_factory: Callable[[int], AutopilotQuirks] = quirks_for,
-                 connection_factory: Callable[..., Any] = mavutil.mavlink_connection) -> None:
+                 connection_factory: Callable[..., Any] = mavutil.mavlink_connection,
+                 tlog: Path | None = None) -> None:
         if source_component == messages.MAV_COMP_ID_AUTOPILOT1:
             raise ValueError("source_component must not be 1 (the autopilot's own id; PX4 ignores such commands)")
         self.url = url if isinstance(url, VehicleUrl) else parse_vehicle_url(url)
@@ -241,6 +246,7 @@ class VehicleClient:
         self._params: dict[str, PendingParam] = {}
         self._next_hb_s = -math.inf
         self._t0 = clock()
+        self.tlog = Tlog(tlog) if tlog is not None else None
 
     # ------------------------------------------------------------------ properties
     @property
@@ -318,6 +324,8 @@ class VehicleClient:
             if msg.get_type() == "BAD_DATA":
                 bad += 1
                 continue
+            if self.tlog is not None:
+                self.tlog.write(msg.get_msgbuf())
             if self._handle(msg, now):
                 handled += 1
         if bad or (datagram and not msgs):
@@ -463,7 +471,10 @@ class VehicleClient:
         if self._dead or self._closed:
             return
         try:
-            self._conn.mav.send(messages.to_message(spec))
+            message = messages.to_message(spec)
+            self._conn.mav.send(message)
+            if self.tlog is not None:
+                self.tlog.write(message.get_msgbuf())
         except OSError as err:
             self._on_link_dead(f"write error: {err}")
             return
@@ -585,6 +596,8 @@ class VehicleClient:
         if self._closed:
             return
         self._closed = True
+        if self.tlog is not None:
+            self.tlog.close()
         if not self._dead:
             try:
                 self._conn.close()

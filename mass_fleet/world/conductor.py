@@ -31,6 +31,7 @@ from mass_fleet.comms.messages import ClockTick, Disc, Gaussian, WorldTruth
 from mass_fleet.config import build
 from mass_fleet.config.models import Scenario
 from mass_fleet.errors import MassFleetError
+from mass_fleet.world.states_log import StatesLog
 from mass_fleet.world.vehicle_control import VehicleControl
 
 log = logging.getLogger("mass_fleet.world")
@@ -44,6 +45,10 @@ Clock = Literal["realtime", "lockstep"]
 
 class WorldError(MassFleetError):
     pass
+
+
+class WorldStopped(BaseException):
+    """Raised from the SIGTERM/SIGINT handler of the world process, so that world.json is still written."""
 
 
 @dataclass
@@ -73,7 +78,8 @@ class WorldRecord:
 
 
 class World:
-    def __init__(self, scenario: Scenario, bus: Bus, fleet: str, clock: Clock, control: VehicleControl | None) -> None:
+    def __init__(self, scenario: Scenario, bus: Bus, fleet: str, clock: Clock, control: VehicleControl | None,
+                 states_log: StatesLog | None = None) -> None:
         self.scenario = scenario
         self.field = build.source_field(scenario)
         self.obstacles = build.obstacles(scenario)
@@ -85,6 +91,7 @@ class World:
         self.period_s = scenario.run.control_period_s
         self.period_us = int(round(self.period_s * 1e6))
         self.record = WorldRecord(clock, self.period_s)
+        self.states_log = states_log
         if clock == "lockstep" and control is None:
             raise WorldError("--clock lockstep needs the vehicle simulator's control channel (--vehicles-control)")
 
@@ -190,6 +197,8 @@ class World:
                 self.record.late_setpoints[s] = self.record.late_setpoints.get(s, 0) + 1
             k += 1
             captured = self._captured(t_s, k - 1, loss_timeout_s)
+            self._log_states(t_s)
+            self.record.ticks, self.record.end_t_s = k, k * self.period_s  # kept current: a stopped run still has them
             spent["publish"] += b - a
             spent["step"] += c - b
             spent["capture"] += time.monotonic() - c
@@ -212,7 +221,10 @@ class World:
             t_s = k * self.period_s
             self._publish(k, t_s, release_vehicle_time_s + t_s, released=True)
             k += 1
-            if self._captured(t_s, -1, 0.0) and self.scenario.run.stop_at_capture:
+            captured = self._captured(t_s, -1, 0.0)
+            self._log_states(t_s)
+            self.record.ticks, self.record.end_t_s = k, time.monotonic() - start
+            if captured and self.scenario.run.stop_at_capture:
                 self.record.end_reason = "captured"
                 break
             time.sleep(max(0.0, start + k * self.period_s - time.monotonic()))
@@ -222,6 +234,10 @@ class World:
         self.record.end_t_s = time.monotonic() - start
         self.record.wall_s = self.record.end_t_s
         self._publish(k, k * self.period_s, release_vehicle_time_s + k * self.period_s, released=True, finished=True)
+
+    def _log_states(self, t_s: float) -> None:
+        if self.states_log is not None:
+            self.states_log.record(t_s, self.watch.snapshot())
 
     def wind_down(self, timeout_s: float) -> None:
         """After the end: keep the clock going while the companions land, until they are gone."""
@@ -245,8 +261,9 @@ def spawn_to_start(scenario: Scenario) -> list[tuple[float, float]]:
 
 def run_world(scenario: Scenario, bus: Bus, fleet: str, clock: Clock, control: VehicleControl | None, out_dir: Path,
               ready_timeout_s: float = 120.0, loss_timeout_s: float = 2.0) -> WorldRecord:
-    world = World(scenario, bus, fleet, clock, control)
     out_dir.mkdir(parents=True, exist_ok=True)
+    states = StatesLog(out_dir / "states.csv", scenario.fleet.agent_count)
+    world = World(scenario, bus, fleet, clock, control, states)
     try:
         log.info("waiting for %d agents to be ready", world.n)
         world.wait_until_ready(ready_timeout_s)
@@ -258,7 +275,13 @@ def run_world(scenario: Scenario, bus: Bus, fleet: str, clock: Clock, control: V
             world.run_realtime(release)
         log.info("run over (%s) at t = %.2f s after %d ticks", world.record.end_reason, world.record.end_t_s, world.record.ticks)
         world.wind_down(60.0)
+    except WorldStopped as exc:
+        if world.record.release_vehicle_time_s is not None and world.record.end_reason == "not released":
+            world.record.end_reason = f"stopped ({exc})"  # mid-run; a run that had ended keeps its reason
+        log.warning("world stopped by %s at t = %.2f s; writing what it saw", exc, world.record.end_t_s)
+        raise
     finally:
+        states.close()
         world.record.write(out_dir / "world.json")
     return world.record
 

@@ -3,6 +3,8 @@
 The same :class:`MetricsAccumulator` as the simulator's, fed the vehicle simulator's physics-rate
 truth (converted to the fleet frame, from release on), with agent 1's shrink scale as the world
 recorded it per tick. So ``mass-fleet up`` and ``mass-fleet sim`` report through one code path.
+External vehicles keep no truth log we can read: their runs are measured from the world's
+``states.csv`` (the companions' telemetry positions at the control rate), and the result says so.
 """
 
 from __future__ import annotations
@@ -46,15 +48,35 @@ def read_truth_log(path: Path, agents: int) -> tuple[np.ndarray, np.ndarray, np.
     return complete[:, 0, 0], rows[:, :, :3], rows[:, :, 3:]
 
 
+def read_states_log(path: Path, agents: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``t_s (T,)`` since release, fleet-frame positions ``(T, N, 2)`` and velocities, from ``states.csv``."""
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise ResultError(f"cannot read the world's states log {path}: {exc}") from None
+    rows = len(data) // agents * agents  # a torn last tick is dropped
+    if rows == 0:
+        raise ResultError(f"the world's states log {path} holds no complete tick")
+    ticks = data[:rows].reshape(-1, agents, data.shape[1])
+    return ticks[:, 0, 0], ticks[:, :, 2:4], ticks[:, :, 4:6]
+
+
 def fleet_trajectory(scenario: Scenario, truth_log: Path, world: dict[str, Any], spawn_m: np.ndarray) -> Trajectory:
-    """The run from release on, in the fleet frame, with time since release."""
+    """The run from release on, in the fleet frame, with time since release.
+
+    From the vehicles' truth log if there is one, else from the world's states log beside it.
+    """
     release = world.get("release_vehicle_time_s")
     if release is None:
         raise ResultError("the world never released the fleet (no release time in world.json)")
     n = scenario.fleet.agent_count
-    t, pos, vel = read_truth_log(truth_log, n)
-    start = np.searchsorted(t, release - 1e-9)
-    t, pos, vel = t[start:] - release, pos[start:], vel[start:]
+    if truth_log.exists():
+        t, pos, vel = read_truth_log(truth_log, n)
+        start = np.searchsorted(t, release - 1e-9)
+        t, pos, vel = t[start:] - release, pos[start:], vel[start:]
+    else:
+        t, pos, vel = read_states_log(truth_log.with_name("states.csv"), n)
+        spawn_m = np.zeros_like(spawn_m)  # already in the fleet frame
     end_t = float(world.get("end_t_s", t[-1] if len(t) else 0.0))
     stop = np.searchsorted(t, end_t + 1e-9)
     t, pos, vel = t[:stop], pos[:stop], vel[:stop]
@@ -94,6 +116,7 @@ def fleet_result(scenario: Scenario, out_dir: Path, spawn_m: np.ndarray) -> Batc
     trajectory = fleet_trajectory(scenario, out_dir / "truth.csv", world, spawn_m)
     figures = fleet_figures(scenario, trajectory)
     figures.extra.update({  # deterministic in lockstep: wall-clock figures go to world.json only
+        "measured_from": "vehicle truth" if (out_dir / "truth.csv").exists() else "companion telemetry (states.csv)",
         "ticks": world.get("ticks"),
         "end_reason": world.get("end_reason"),
         "late_setpoints": world.get("late_setpoints", {}),

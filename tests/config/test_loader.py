@@ -37,6 +37,20 @@ CASES = {
     "short vector": (BASE.replace("start_m: [65.0, 20.0]", "start_m: [65.0]"), ["s.yaml:14: source.start_m: needs 2 or more items, got 1"]),
     "duplicate key": (BASE.replace("  seed: 0\n", "  seed: 0\n  seed: 1\n"), ["s.yaml:10: run.seed: duplicate key"]),
     "self loop": (BASE.replace("[6,7],[7,2]]", "[6,7],[7,7]]"), ["s.yaml:36: fleet.edges[11]: edge [7, 7] links agent 7 to itself"]),
+    "one vehicle URL too few": (
+        BASE.replace("  max_age_s: 0.5", "  vehicles:\n    urls: [udpin://127.0.0.1:14541]\n  max_age_s: 0.5"),
+        ["s.yaml:39: fleet.vehicles.urls: 1 entries for 7 agents (one per agent)"],
+    ),
+    "bad vehicle URL": (
+        BASE.replace("  max_age_s: 0.5", "  vehicles:\n    urls: [" + ", ".join(["udpin://127.0.0.1:14541"] * 6)
+                     + ", 'udp:127.0.0.1:14547']\n  max_age_s: 0.5"),
+        ["s.yaml:39: fleet.vehicles.urls[6]: bad vehicle URL 'udp:127.0.0.1:14547': missing scheme:// (expected "
+         "udpin://HOST:PORT, udpout://HOST:PORT, tcp://HOST:PORT or serial:///dev/DEVICE[:BAUD])"],
+    ),
+    "unknown stub autopilot": (
+        BASE.replace("  max_age_s: 0.5", "  vehicles: {autopilot: inav}\n  max_age_s: 0.5"),
+        ["s.yaml:38: fleet.vehicles.autopilot: must be one of 'px4' or 'ardupilot', got 'inav'"],
+    ),
     "dt not dividing the period": (
         BASE.replace("dt_s: 0.01 ", "dt_s: 0.003 "),
         ["s.yaml:4: run.dt_s: control period 0.01 s is not a whole multiple of dt_s 0.003 s"],

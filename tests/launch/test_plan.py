@@ -11,17 +11,17 @@ from mass_fleet.launch.plan import FleetCommands, FleetPlan, spawn_positions
 HERE = Path(__file__).resolve().parent
 
 
-def _plan(clock: str = "lockstep") -> FleetPlan:
-    scenario = load_scenario(HERE / "two_agents.yaml")
+def _plan(clock: str = "lockstep", overrides: tuple[str, ...] = (), **kw) -> FleetPlan:  # type: ignore[no-untyped-def]
+    scenario = load_scenario(HERE / "two_agents.yaml", overrides)
     return FleetPlan(fleet="f123", zenoh_endpoint="tcp/127.0.0.1:7999", clock=clock,  # type: ignore[arg-type]
                      scenario_path=Path("/s/two.yaml"), overrides=("run.seed=4", "fleet.altitude_m=12"),
-                     agent_count=2, spawns_m=spawn_positions(scenario), api_base_port=21000, out_dir=Path("/o"))
+                     agent_count=2, spawns_m=spawn_positions(scenario), api_base_port=21000, out_dir=Path("/o"), **kw)
 
 
 def test_that_sim_vehicles_gets_one_start_per_agent_and_the_external_clock_in_lockstep() -> None:
     argv = FleetCommands().sim_vehicles(_plan())
     assert argv[:3] == [sys.executable, "-m", "sim_vehicles"]
-    assert argv[3:] == ["--count", "2", "--api-port", "21000", "--api-bind-port", "0", "--gcs-port", "0",
+    assert argv[3:] == ["--count", "2", "--autopilot", "px4", "--api-port", "21000", "--api-bind-port", "0", "--gcs-port", "0",
                         "--sysid-base", "1", "--start=1,-2", "--start=-4,0.5", "--clock", "external",
                         "--control-port", "0", "--tlog", "/o/tlogs", "--truth-log", "/o/truth.csv"]
     assert FleetCommands().sim_vehicles(_plan("realtime"))[argv.index("--clock") + 1] == "realtime"
@@ -37,3 +37,27 @@ def test_that_world_and_agents_get_fleet_endpoint_clock_and_overrides() -> None:
         sys.executable, "-m", "mass_fleet.cli", "agent", "/s/two.yaml", "--id", "2", "--fleet", "f123",
         "--zenoh", "tcp/127.0.0.1:7999", "--vehicle", "udpin://127.0.0.1:21001", "--clock", "lockstep",
         "--spawn=-4,0.5", "--set", "run.seed=4", "--set", "fleet.altitude_m=12"]
+
+
+def test_that_external_vehicles_are_flown_at_their_urls_with_a_companion_tlog() -> None:
+    # given a plan for external vehicles that booted elsewhere than the release points
+    plan = _plan("realtime", ("fleet.vehicles.origins_m=[[0, 0], [0, 10]]",), vehicles="external",
+                 external_urls=("tcp://127.0.0.1:5760", "tcp://127.0.0.1:5770"))
+    # when agent 2's command line is built
+    argv = FleetCommands().agent(plan, 2)
+    # then it connects to its URL, knows where its vehicle's origin is, and keeps its own tlog
+    assert argv[argv.index("--vehicle") + 1] == "tcp://127.0.0.1:5770"
+    assert "--spawn=0,10" in argv
+    assert argv[argv.index("--tlog") + 1] == "/o/tlogs/agent-2.tlog"
+
+
+def test_that_the_world_gets_no_control_channel_without_stubs() -> None:
+    # given no vehicle simulator to step
+    argv = FleetCommands().world(_plan("realtime"), None)
+    # then the world is not pointed at one
+    assert "--vehicles-control" not in argv
+
+
+def test_that_the_stubs_take_the_scenarios_autopilot_profile() -> None:
+    argv = FleetCommands().sim_vehicles(_plan(stub_autopilot="ardupilot"))
+    assert argv[argv.index("--autopilot") + 1] == "ardupilot"

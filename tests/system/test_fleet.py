@@ -8,76 +8,18 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
-import sys
 import threading
 from pathlib import Path
 
 import pytest
 
-from helpers import REPO, SCENARIOS
-from mass_fleet.config import load_scenario
-from mass_fleet.sim.simulator import simulate
+from fleet_checks import (assert_within_fleet_tolerance, assert_within_realtime_tolerance, setpoints_in_tlog, sim_result,
+                          up, worst_neighbour_age_s)
+from helpers import SCENARIOS
 
 pytestmark = pytest.mark.slow
 
 CANONICAL = ["static_mapf", "static_vapf", "shrink_mapf", "shrink_vapf", "shrink_move_mapf", "shrink_move_vapf"]
-UP_TIMEOUT_S = 600
-
-
-def up(scenario: Path, out: Path, clock: str, *extra: str, on_start=None) -> subprocess.CompletedProcess[str]:
-    proc = subprocess.Popen([sys.executable, "-m", "mass_fleet", "up", str(scenario), "--clock", clock, "--out", str(out), *extra],
-                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    watcher = None
-    if on_start is not None:
-        watcher = threading.Thread(target=on_start, args=(out,), daemon=True)
-        watcher.start()
-    try:
-        stdout, stderr = proc.communicate(timeout=UP_TIMEOUT_S)
-    except subprocess.TimeoutExpired:
-        proc.terminate()
-        stdout, stderr = proc.communicate(timeout=30)
-        pytest.fail(f"mass-fleet up did not finish in {UP_TIMEOUT_S} s:\n{stdout[-2000:]}\n{stderr[-2000:]}")
-    if watcher is not None:
-        watcher.join(30)
-    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
-
-
-def sim_result(name: str) -> dict:
-    f = simulate(load_scenario(SCENARIOS / f"{name}.yaml")).figures[0]
-    return {
-        "reached": f.reached, "seeking_time_s": f.seeking_time_s, "min_scale": f.min_scale,
-        "first_shrink_t_s": f.first_shrink_t_s, "collisions": f.collisions,
-        "formation_final": f.formation_rms_final_m,
-        "obstacles": [(o.leader_min_edge_distance_m, o.fleet_min_edge_distance_m) for o in f.obstacles],
-    }
-
-
-def assert_within_fleet_tolerance(fleet: dict, sim: dict, moving: bool) -> None:
-    """SCENARIOS.md, 'Lockstep, and realtime with neighbour propagation'."""
-    assert fleet["reached"] == sim["reached"]
-    assert fleet["collisions"] == [] or sim["collisions"]
-    assert fleet["min_scale"] == pytest.approx(sim["min_scale"], abs=1e-9)
-    assert abs(fleet["seeking_time_s"] - sim["seeking_time_s"]) <= 0.01 * sim["seeking_time_s"]
-    for k, (o, (lead, whole)) in enumerate(zip(fleet["obstacles"], sim["obstacles"], strict=True)):
-        leader_tol = 0.15 if (moving and k == 2) else 0.10
-        assert abs(o["leader_min_edge_distance_m"] - lead) <= leader_tol, o
-        assert abs(o["fleet_min_edge_distance_m"] - whole) <= 0.15, o
-    assert abs(fleet["formation_rms_error_m"]["final"] - sim["formation_final"]) <= 0.05
-    if sim["first_shrink_t_s"] is None:
-        assert fleet["first_shrink_t_s"] is None
-    else:
-        assert abs(fleet["first_shrink_t_s"] - sim["first_shrink_t_s"]) <= 0.3
-
-
-def setpoints_in_tlog(path: Path) -> int:
-    from pymavlink import mavutil
-
-    log = mavutil.mavlink_connection(str(path))
-    count = 0
-    while (msg := log.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")) is not None:
-        count += msg.get_srcComponent() == 191
-    return count
 
 
 class OutsideObserver:
@@ -167,16 +109,6 @@ def test_that_realtime_up_reaches_the_source_within_the_realtime_tolerance(tmp_p
     assert done.returncode == 0, done.stderr[-3000:]
     result = json.loads((tmp_path / "run" / "result.json").read_text())
     assert result["mode"] == "realtime"
-    sim = sim_result("static_mapf")
-    assert result["reached"] and result["collisions"] == []
     # SCENARIOS.md's realtime tolerance, with tau the worst neighbour-data age the companions used
     # (on a loaded 2-core machine some control ticks are missed; propagation removes the rest)
-    ages = [float(m) for log in (tmp_path / "run" / "logs").glob("agent-*.log")
-            for m in re.findall(r"worst neighbour age ([\d.]+) s", log.read_text())]
-    assert len(ages) == 7
-    tau = max(ages)
-    t_sim = sim["seeking_time_s"]
-    assert -0.01 * t_sim <= result["seeking_time_s"] - t_sim <= (0.01 + 0.6 * tau) * t_sim
-    for o, (lead, whole) in zip(result["obstacles"], sim["obstacles"], strict=True):
-        assert abs(o["leader_min_edge_distance_m"] - lead) <= 0.10 + 4.0 * tau
-        assert abs(o["fleet_min_edge_distance_m"] - whole) <= 0.15 + 4.0 * tau
+    assert_within_realtime_tolerance(result, sim_result("static_mapf"), worst_neighbour_age_s(tmp_path / "run", 7))

@@ -1,0 +1,171 @@
+"""Running `mass-fleet up` from a test, and SCENARIOS.md's fleet-vs-simulator tolerances."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+from helpers import REPO, SCENARIOS
+from mass_fleet.config import load_scenario
+from mass_fleet.sim.simulator import simulate
+
+UP_TIMEOUT_S = 600
+
+
+def up(scenario: Path, out: Path, clock: str, *extra: str, on_start=None) -> subprocess.CompletedProcess[str]:
+    proc = subprocess.Popen([sys.executable, "-m", "mass_fleet", "up", str(scenario), "--clock", clock, "--out", str(out), *extra],
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    watcher = None
+    if on_start is not None:
+        watcher = threading.Thread(target=on_start, args=(out,), daemon=True)
+        watcher.start()
+    try:
+        stdout, stderr = proc.communicate(timeout=UP_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        proc.terminate()
+        stdout, stderr = proc.communicate(timeout=30)
+        pytest.fail(f"mass-fleet up did not finish in {UP_TIMEOUT_S} s:\n{stdout[-2000:]}\n{stderr[-2000:]}")
+    if watcher is not None:
+        watcher.join(30)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+
+
+def sim_result(name: str | Path, overrides: tuple[str, ...] = ()) -> dict:
+    """The in-process simulator's figures for a canonical scenario name or a scenario file."""
+    path = name if isinstance(name, Path) else SCENARIOS / f"{name}.yaml"
+    f = simulate(load_scenario(path, overrides)).figures[0]
+    return {
+        "reached": f.reached, "seeking_time_s": f.seeking_time_s, "min_scale": f.min_scale,
+        "first_shrink_t_s": f.first_shrink_t_s, "collisions": f.collisions,
+        "formation_final": f.formation_rms_final_m,
+        "obstacles": [(o.leader_min_edge_distance_m, o.fleet_min_edge_distance_m) for o in f.obstacles],
+    }
+
+
+def assert_within_fleet_tolerance(fleet: dict, sim: dict, moving: bool) -> None:
+    """SCENARIOS.md, 'Lockstep, and realtime with neighbour propagation'."""
+    assert fleet["reached"] == sim["reached"]
+    assert fleet["collisions"] == [] or sim["collisions"]
+    assert fleet["min_scale"] == pytest.approx(sim["min_scale"], abs=1e-9)
+    assert abs(fleet["seeking_time_s"] - sim["seeking_time_s"]) <= 0.01 * sim["seeking_time_s"]
+    for k, (o, (lead, whole)) in enumerate(zip(fleet["obstacles"], sim["obstacles"], strict=True)):
+        leader_tol = 0.15 if (moving and k == 2) else 0.10
+        assert abs(o["leader_min_edge_distance_m"] - lead) <= leader_tol, o
+        assert abs(o["fleet_min_edge_distance_m"] - whole) <= 0.15, o
+    assert abs(fleet["formation_rms_error_m"]["final"] - sim["formation_final"]) <= 0.05
+    if sim["first_shrink_t_s"] is None:
+        assert fleet["first_shrink_t_s"] is None
+    else:
+        assert abs(fleet["first_shrink_t_s"] - sim["first_shrink_t_s"]) <= 0.3
+
+
+def setpoints_in_tlog(path: Path) -> int:
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(path))
+    count = 0
+    while (msg := log.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")) is not None:
+        count += msg.get_srcComponent() == 191
+    return count
+
+
+def worst_neighbour_age_s(out: Path, agents: int) -> float:
+    """SCENARIOS.md's tau: the oldest neighbour sample any companion's law used (from their logs)."""
+    ages = [float(m) for log in (out / "logs").glob("agent-*.log")
+            for m in re.findall(r"worst neighbour age ([\d.]+) s", log.read_text())]
+    assert len(ages) >= agents, f"{len(ages)} companions reported their neighbour age, expected {agents}"
+    return max(ages)
+
+
+def assert_within_realtime_tolerance(result: dict, sim: dict, tau: float) -> None:
+    """SCENARIOS.md, 'Realtime without propagation' with tau the worst neighbour-data age used."""
+    assert result["reached"] and result["collisions"] == []
+    t_sim = sim["seeking_time_s"]
+    assert -0.01 * t_sim <= result["seeking_time_s"] - t_sim <= (0.01 + 0.6 * tau) * t_sim, (result["seeking_time_s"], t_sim, tau)
+    for o, (lead, whole) in zip(result["obstacles"], sim["obstacles"], strict=True):
+        assert abs(o["leader_min_edge_distance_m"] - lead) <= 0.10 + 4.0 * tau, (o, lead, tau)
+        assert abs(o["fleet_min_edge_distance_m"] - whole) <= 0.15 + 4.0 * tau, (o, whole, tau)
+
+
+def result_of(out: Path) -> dict:
+    return json.loads((out / "result.json").read_text())
+
+
+def run_json(out: Path) -> dict:
+    return json.loads((out / "run.json").read_text())
+
+
+class FleetWatch:
+    """An outside client of a running fleet's router, found through its run.json (a test's eyes)."""
+
+    def __init__(self, out: Path, timeout_s: float = 120.0) -> None:
+        import time
+
+        deadline = time.monotonic() + timeout_s
+        self.run: dict = {}
+        while time.monotonic() < deadline:  # run.json appears with the endpoint once the router is up
+            try:
+                self.run = run_json(out)
+                if self.run.get("zenoh_endpoint"):
+                    break
+            except (OSError, ValueError):
+                pass
+            threading.Event().wait(0.1)
+        else:
+            raise AssertionError(f"no run.json with a zenoh endpoint in {out} after {timeout_s} s")
+        self.out = out
+
+    def __enter__(self) -> FleetWatch:
+        from mass_fleet.comms.zenoh_bus import ZenohBus
+        from mass_fleet.comms.zenoh_config import client_endpoint
+
+        self.bus = ZenohBus.open(client_endpoint(self.run["zenoh_endpoint"]))
+        self.endpoint = self.bus.supervisor_endpoint(self.run["fleet"])
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.endpoint.close()
+        self.bus.close()
+
+    def wait_sim_time(self, t_s: float, timeout_s: float = 180.0) -> None:
+        """Until the leader has flown ``t_s`` seconds since release."""
+        ok = self.endpoint.wait(lambda w: (r := w.snapshot().get(1)) is not None and r.state.t_s >= t_s, timeout_s)
+        assert ok, f"the leader did not reach t = {t_s} s within {timeout_s} s"
+
+    def process(self, name: str) -> dict:
+        """run.json's record of child ``name`` (re-read: restarts add children)."""
+        for p in run_json(self.out)["processes"]:
+            if p["name"] == name:
+                return p
+        raise AssertionError(f"no process {name} in run.json")
+
+
+def tlog_frames(path: Path, *types: str) -> list:
+    """Every frame of ``types`` in a .tlog, each with its ``_timestamp`` (wall seconds)."""
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(path))
+    frames = []
+    while (msg := log.recv_match(type=list(types))) is not None:
+        frames.append(msg)
+    return frames
+
+
+def log_times(path: Path, pattern: str) -> list[float]:
+    """Wall times (seconds since the epoch) of the log lines matching ``pattern`` (logs stamp HH:MM:SS.mmm)."""
+    import datetime as dt
+    import time
+
+    day = dt.datetime.fromtimestamp(path.stat().st_mtime).date()
+    out = []
+    for line in path.read_text().splitlines():
+        if re.search(pattern, line) and re.match(r"\d\d:\d\d:\d\d\.\d{3} ", line):
+            clock = dt.datetime.strptime(line[:12], "%H:%M:%S.%f").time()
+            out.append(time.mktime(dt.datetime.combine(day, clock).timetuple()) + clock.microsecond / 1e6)
+    return out
