@@ -49,6 +49,7 @@ class Autopilot:
         self.params = ParamTable(profile.specs(sysid), profile.bytewise_params)
         self.ekf_delay_us = int(ekf_delay_s * 1e6)
         self.ekf_ready = self.ekf_delay_us <= 0
+        self.next_prearm_report_us = 0
         self.mode = profile.boot_mode
         self.behaviour = profile.behaviour(self.mode)
         self.armed = False
@@ -356,6 +357,10 @@ class Autopilot:
         if not self.ekf_ready and t_us >= self.ekf_delay_us:
             self.ekf_ready = True
         if not self.armed:
+            period = self.profile.prearm_report_period_s()
+            if period is not None and not self.ekf_ready and t_us >= self.next_prearm_report_us:
+                self.text("prearm_pos", mavlink.MAV_SEVERITY_CRITICAL)
+                self.next_prearm_report_us = t_us + int(period * 1e6)
             return
         on_ground = d_m >= ON_GROUND_D_M and self.dyn.vel_m_s[self.index, 2] > -0.05
         if on_ground:

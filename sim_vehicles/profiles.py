@@ -151,6 +151,10 @@ class Px4Profile:
     def needs_position(self, behaviour: Behaviour) -> bool:
         return behaviour is not Behaviour.MANUAL
 
+    def prearm_report_period_s(self) -> float | None:
+        """PX4 says why it will not arm only when asked to arm."""
+        return None
+
     def texts(self) -> dict[str, str]:
         return {
             "prearm_pos": "Preflight Fail: no valid local position",
@@ -241,6 +245,11 @@ class ArduCopterProfile(Px4Profile):
 
     def needs_position(self, behaviour: Behaviour) -> bool:
         return behaviour is not Behaviour.HOLD
+
+    def prearm_report_period_s(self) -> float | None:
+        """ArduCopter repeats its failing pre-arm check as STATUSTEXT every 30 s while disarmed
+        (``AP_Arming::update``, PREARM_DISPLAY_PERIOD)."""
+        return 30.0
 
     def texts(self) -> dict[str, str]:
         texts = super().texts()

@@ -1,7 +1,11 @@
 """Offboard bring-up and shutdown of one vehicle as explicit phase machines.
 
-PX4:       CONNECT -> CONFIGURE -> STREAM -> OFFBOARD -> ARM -> CLIMB -> GOTO -> READY
-ArduPilot: CONNECT -> CONFIGURE -> OFFBOARD (GUIDED) -> ARM -> TAKEOFF -> GOTO -> READY
+PX4:       CONNECT -> CONFIGURE -> PREFLIGHT -> STREAM -> OFFBOARD -> ARM -> CLIMB -> GOTO -> READY
+ArduPilot: CONNECT -> CONFIGURE -> PREFLIGHT -> OFFBOARD (GUIDED) -> ARM -> TAKEOFF -> GOTO -> READY
+
+PREFLIGHT waits for the autopilot's own pre-arm checks (SYS_STATUS ``MAV_SYS_STATUS_PREARM_CHECK``
+healthy), i.e. for its estimator to have a position: ArduCopter SITL takes ~40 s after boot and
+refuses GUIDED and arming until then; PX4 refuses OFFBOARD.
 Shutdown:  HOLD -> LAND -> DISARMED
 
 Each phase has its own timeout and fails with :class:`PhaseFailed` naming it. The machines are
@@ -36,6 +40,7 @@ TEMP_REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
 class Phase(enum.Enum):
     CONNECT = "connect"
     CONFIGURE = "configure"
+    PREFLIGHT = "preflight"
     STREAM = "stream"
     OFFBOARD = "offboard"
     ARM = "arm"
@@ -95,7 +100,15 @@ class BringUpConfig:
     configure_timeout_s: float = 5.0
     stream_timeout_s: float = 5.0
     offboard_timeout_s: float = 5.0
-    arm_timeout_s: float = 15.0
+    wait_for_preflight: bool = True
+    """False: go straight to the mode switch and let the autopilot refuse it (PREFLIGHT passes at once)."""
+    preflight_timeout_s: float = 90.0
+    """How long PREFLIGHT waits for the pre-arm checks (ArduCopter SITL needs ~40 s after boot)."""
+    preflight_first_report_s: float = 3.0
+    """PREFLIGHT waits this long for a first SYS_STATUS; an autopilot that sends none is not waited for."""
+    status_period_s: float = 5.0
+    """Period of the status line while PREFLIGHT waits."""
+    arm_timeout_s: float = 30.0
     takeoff_timeout_s: float = 30.0
     climb_timeout_s: float = 30.0
     goto_timeout_s: float = 60.0
@@ -107,6 +120,7 @@ class BringUpConfig:
     def timeout_s(self, phase: Phase) -> float:
         return {
             Phase.CONNECT: self.connect_timeout_s, Phase.CONFIGURE: self.configure_timeout_s,
+            Phase.PREFLIGHT: self.preflight_timeout_s,
             Phase.STREAM: self.stream_timeout_s, Phase.OFFBOARD: self.offboard_timeout_s,
             Phase.ARM: self.arm_timeout_s, Phase.TAKEOFF: self.takeoff_timeout_s,
             Phase.CLIMB: self.climb_timeout_s, Phase.GOTO: self.goto_timeout_s,
@@ -246,6 +260,8 @@ class _Machine:
                 why += " (command ACCEPTED but the HEARTBEAT never showed it)"
             elif req.attempts:
                 why += f" after {req.attempts} attempt(s); last vehicle text: {self.client.last_statustext!r}"
+            elif self.phase is Phase.PREFLIGHT:
+                why += f" waiting for the pre-arm checks; last vehicle text: {self.client.last_statustext or 'none'!r}"
             raise self._fail(why, TEMP_REJECTED if req.attempts and not req.accepted else None,
                              LinkTimeout(self.phase.name, limit))
 
@@ -312,13 +328,15 @@ class BringUp(_Machine):
         self._config_current: PendingCommand | PendingParam | None = None
         self._stream_first_s: float | None = None
         self._stream_count = 0
+        self._next_report_s = 0.0
 
     @property
     def ready(self) -> bool:
         return self.phase is Phase.READY
 
     def _run_phase(self, now: float) -> None:
-        {Phase.CONNECT: self._connect, Phase.CONFIGURE: self._configure, Phase.STREAM: self._stream,
+        {Phase.CONNECT: self._connect, Phase.CONFIGURE: self._configure, Phase.PREFLIGHT: self._preflight,
+         Phase.STREAM: self._stream,
          Phase.OFFBOARD: self._offboard, Phase.ARM: self._arm, Phase.TAKEOFF: self._takeoff,
          Phase.CLIMB: self._climb, Phase.GOTO: self._goto}[self.phase](now)
 
@@ -359,6 +377,19 @@ class BringUp(_Machine):
             self._config_current = None
         if self._config_queue:
             self._config_current = self._config_queue.pop(0)()
+            return
+        self._enter(Phase.PREFLIGHT, now, "waiting for the vehicle's pre-arm checks (position estimate)")
+        self._next_report_s = now + self.config.status_period_s
+
+    def _preflight(self, now: float) -> None:
+        c, cfg = self.client, self.config
+        if cfg.wait_for_preflight and c.prearm_ok is None and self._elapsed(now) < cfg.preflight_first_report_s:
+            return  # no SYS_STATUS yet: give it a moment
+        if cfg.wait_for_preflight and c.prearm_ok is False:
+            if now >= self._next_report_s:
+                self._next_report_s = now + cfg.status_period_s
+                self._status(f"pre-arm checks not passed yet ({self._elapsed(now):.0f} s of {cfg.preflight_timeout_s:g} s); "
+                             f"vehicle says: {c.last_statustext or 'nothing'}", now, retry=True)
             return
         if self.quirks.streams_setpoints_before_mode:
             self._streaming = True

@@ -239,6 +239,8 @@ class VehicleClient:
         self.heartbeat: Heartbeat | None = None
         self.position: LocalPosition | None = None
         self.landed_state: int | None = None
+        self.prearm_ok: bool | None = None
+        """SYS_STATUS: the autopilot's pre-arm checks pass (True also if it does not report them); None: no SYS_STATUS yet."""
         self.statustexts: deque[StatusText] = deque(maxlen=statustext_keep)
         self.counters: Counter[str] = Counter()
         self.on_statustext: Callable[[StatusText], None] | None = None
@@ -372,6 +374,10 @@ class VehicleClient:
             self.position = LocalPosition(msg.time_boot_ms, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, now)
         elif kind == "EXTENDED_SYS_STATE":
             self.landed_state = msg.landed_state
+        elif kind == "SYS_STATUS":
+            bit = mav.MAV_SYS_STATUS_PREARM_CHECK
+            reported = bool(msg.onboard_control_sensors_present & bit)
+            self.prearm_ok = bool(msg.onboard_control_sensors_health & bit) if reported else True
         elif kind == "STATUSTEXT":
             st = StatusText(msg.severity, _text(msg.text), now)
             self.statustexts.append(st)

@@ -21,9 +21,9 @@ from mass_fleet.mavlink.vehicle import VehicleClient
 from mavlink_ports import free_udp_port
 
 pytestmark = pytest.mark.slow
-PX4_BRINGUP = [Phase.CONNECT, Phase.CONFIGURE, Phase.STREAM, Phase.OFFBOARD, Phase.ARM, Phase.CLIMB, Phase.GOTO,
+PX4_BRINGUP = [Phase.CONNECT, Phase.CONFIGURE, Phase.PREFLIGHT, Phase.STREAM, Phase.OFFBOARD, Phase.ARM, Phase.CLIMB, Phase.GOTO,
                Phase.READY]
-AP_BRINGUP = [Phase.CONNECT, Phase.CONFIGURE, Phase.OFFBOARD, Phase.ARM, Phase.TAKEOFF, Phase.GOTO, Phase.READY]
+AP_BRINGUP = [Phase.CONNECT, Phase.CONFIGURE, Phase.PREFLIGHT, Phase.OFFBOARD, Phase.ARM, Phase.TAKEOFF, Phase.GOTO, Phase.READY]
 
 
 def _stream_for(client: VehicleClient, seconds: float, setpoint, rate_hz: float = 20.0) -> int:  # noqa: ANN001
@@ -155,7 +155,9 @@ def test_ardupilot_profile_guided_arm_takeoff_then_velocity_lockstep(start_stub)
         m = BringUp(client, Target(3.0, -4.0, 2.0), BringUpConfig(position_rate_hz=50.0), on_status)
         late = _lockstep(t, stub, m, 3)
         assert m.history == AP_BRINGUP and client.sysid == 3 and client.quirks.name == "ardupilot"
-        assert any(x.retry and "GUIDED temporarily rejected" in x.text and "PreArm" in x.text for x in lines)
+        # it waited in PREFLIGHT for the EKF instead of having GUIDED refused (real ArduCopter refuses
+        # GUIDED without a position)
+        assert not any("GUIDED temporarily rejected" in x.text for x in lines)
         assert setpoints_before_goto == [0]  # no velocity setpoint before the takeoff finished
         assert sum(late) == 0  # every awaited tick had its setpoint
         s = stub.state(3)
@@ -178,7 +180,8 @@ def test_px4_offboard_refused_without_local_position_is_a_named_offboard_failure
     stub = start_stub(port, "--clock", "external", "--ekf-delay-s", "1000")  # never a valid local position
     lines: list[Status] = []
     try:
-        m = BringUp(client, Target(2.0), BringUpConfig(offboard_timeout_s=5.0, position_rate_hz=50.0), lines.append)
+        m = BringUp(client, Target(2.0), BringUpConfig(offboard_timeout_s=5.0, position_rate_hz=50.0,
+                                                       wait_for_preflight=False), lines.append)
         with pytest.raises(PhaseFailed) as info:
             _lockstep(t, stub, m, 1)
         # PX4 (and the stub) refuse OFFBOARD without a valid position: named failure in OFFBOARD, result 1
@@ -187,5 +190,27 @@ def test_px4_offboard_refused_without_local_position_is_a_named_offboard_failure
         retries = [x for x in lines if x.retry and x.phase is Phase.OFFBOARD]
         assert len(retries) >= 4
         assert m.phase is Phase.FAILED
+    finally:
+        client.close()
+
+
+def test_a_vehicle_without_a_position_estimate_is_waited_for_then_a_named_preflight_failure_lockstep(start_stub) -> None:  # noqa: ANN001
+    port = free_udp_port()
+    t = [0.0]
+    client = VehicleClient(f"udpin://127.0.0.1:{port}", clock=lambda: t[0])
+    stub = start_stub(port, "--clock", "external", "--autopilot", "ardupilot", "--ekf-delay-s", "1000")
+    lines: list[Status] = []
+    try:
+        # given an ArduCopter whose EKF never gets a position, and a 20 s pre-arm wait
+        m = BringUp(client, Target(2.0), BringUpConfig(preflight_timeout_s=20.0, position_rate_hz=50.0), lines.append)
+        with pytest.raises(PhaseFailed) as info:
+            _lockstep(t, stub, m, 1)
+        # then the bring-up waited, saying so every 5 s with the vehicle's own words, and failed
+        # in PREFLIGHT naming the timeout -- it never asked for GUIDED or arming
+        assert info.value.phase is Phase.PREFLIGHT and "timed out after 20 s" in str(info.value)
+        waits = [x for x in lines if x.retry and x.phase is Phase.PREFLIGHT and "pre-arm checks not passed yet" in x.text]
+        assert len(waits) >= 3
+        assert "PreArm: Need Position Estimate" in waits[-1].text
+        assert Phase.OFFBOARD not in m.history
     finally:
         client.close()

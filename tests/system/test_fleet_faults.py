@@ -25,8 +25,9 @@ class VehiclesWithoutPosition(FleetCommands):
 
 
 @pytest.mark.slow
-def test_that_a_vehicle_refusing_offboard_stops_the_fleet_with_a_clear_error(tmp_path):
-    # given vehicles that never have a local position (pre-arm and offboard checks fail)
+def test_that_a_vehicle_that_never_passes_its_preflight_checks_stops_the_fleet_with_a_clear_error(tmp_path):
+    # given vehicles that never have a local position (their pre-arm checks never pass; PX4 would
+    # refuse OFFBOARD and arming, which tests/mavlink/test_against_stub.py shows without the wait)
     scenario = SCENARIOS / "static.yaml"
     # when the fleet is brought up
     outcome = run_fleet(scenario, ["run.duration_s=5"], "lockstep", tmp_path / "run",
@@ -36,7 +37,7 @@ def test_that_a_vehicle_refusing_offboard_stops_the_fleet_with_a_clear_error(tmp
     assert outcome.failed_process is not None  # the world or the agent itself, whichever notices first
     text = " ".join(outcome.last_lines)
     assert "agent" in text and "failed" in text
-    assert "OFFBOARD failed" in text and "no valid local position" in text  # the vehicle's own reason
+    assert "PREFLIGHT failed: timed out after 90 s waiting for the pre-arm checks" in text
     run = json.loads((tmp_path / "run" / "run.json").read_text())
     assert run["outcome"] == "failed"
     assert all(p["exit_code"] is not None for p in run["processes"])
