@@ -198,8 +198,24 @@ def _spawn(value: str | None) -> tuple[float, float] | None:
     return n, e
 
 
+def _typed_endpoints(ctx: click.Context, param: click.Parameter, value: Any) -> Any:
+    """Endpoints typed on the command line may name another machine (docs/multi_machine.md), but
+    always one address: never a wildcard, multicast or broadcast one."""
+    from mass_fleet.comms.errors import EndpointError
+    from mass_fleet.comms.zenoh_config import check_endpoint
+
+    try:
+        for endpoint in (value,) if isinstance(value, str) else value:
+            check_endpoint(endpoint, loopback_only=False)
+    except EndpointError as exc:
+        raise click.BadParameter(str(exc)) from None
+    return value
+
+
 zenoh_option = click.option("--zenoh", "zenoh_endpoint", default="tcp/127.0.0.1:7447", show_default=True,
-                            help="Zenoh router to connect to (client mode; multicast scouting is always off).")
+                            callback=_typed_endpoints,
+                            help="Zenoh router to connect to, tcp/HOST:PORT; HOST may be another machine's "
+                                 "address (client mode; multicast scouting is always off).")
 fleet_option = click.option("--fleet", default=None, help="Fleet id in the Zenoh keys mass/<fleet>/... [default: the scenario name].")
 clock_option = click.option("--clock", type=click.Choice(["realtime", "lockstep"]), default="realtime", show_default=True)
 
@@ -232,7 +248,7 @@ def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_end
     start = build.start_positions(scenario)[agent_id - 1]
     config = AgentConfig(agent_id, vehicle_url or f"udpin://127.0.0.1:{14540 + agent_id - 1}", clock,  # type: ignore[arg-type]
                          _spawn(spawn) or (float(start[0]), float(start[1])))
-    with ZenohBus.open(client_endpoint(zenoh_endpoint)) as bus:
+    with ZenohBus.open(client_endpoint(zenoh_endpoint, loopback_only=False)) as bus:
         node = AgentNode(scenario, config, bus, fleet or scenario.name)
         try:
             node.run()
@@ -264,7 +280,7 @@ def world(scenario_file: Path, zenoh_endpoint: str, fleet: str | None, clock: st
     _logging(log_level)
     scenario = load_scenario(scenario_file, overrides)
     control = VehicleControl(vehicles_control) if vehicles_control else None
-    with ZenohBus.open(client_endpoint(zenoh_endpoint)) as bus:
+    with ZenohBus.open(client_endpoint(zenoh_endpoint, loopback_only=False)) as bus:
         record = run_world(scenario, bus, fleet or scenario.name, clock, control, out_dir)  # type: ignore[arg-type]
     click.echo(f"world: run over ({record.end_reason}) at t = {record.end_t_s:.2f} s, {record.ticks} ticks, "
                f"{record.wall_s:.1f} s wall")
@@ -272,7 +288,9 @@ def world(scenario_file: Path, zenoh_endpoint: str, fleet: str | None, clock: st
 
 @main.command()
 @click.option("--listen", "listen", multiple=True, default=["tcp/127.0.0.1:7447"], show_default=True,
-              help="Endpoint(s) to listen on (repeatable).")
+              callback=_typed_endpoints,
+              help="Endpoint(s) to listen on, tcp/ADDRESS:PORT (repeatable); for agents on other machines "
+                   "give this machine's address on their network (never 0.0.0.0).")
 @click.option("--log-level", default="info", show_default=True)
 @_friendly_errors
 def router(listen: tuple[str, ...], log_level: str) -> None:
@@ -282,12 +300,16 @@ def router(listen: tuple[str, ...], log_level: str) -> None:
 
     import zenoh
 
+    from mass_fleet.comms.errors import BusConnectError
     from mass_fleet.comms.zenoh_config import router_config
 
     _logging(log_level)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    session = zenoh.open(router_config(list(listen)))
+    try:
+        session = zenoh.open(router_config(list(listen), loopback_only=False))
+    except zenoh.ZError as exc:  # e.g. an address this machine does not have, or a port in use
+        raise BusConnectError(f"cannot open the zenoh router on {', '.join(listen)}: {exc}") from None
     click.echo(f"router listening on {', '.join(listen)}", err=True)
     try:
         while not stop.wait(0.5):

@@ -6,8 +6,14 @@ Rules enforced here, for every config (so no caller can forget them):
 - ``listen`` is always set explicitly (Zenoh's defaults listen on ``tcp/[::]:7447`` for a router
   and ``tcp/[::]:0`` for a peer, i.e. on every interface);
 - every endpoint is ``tcp/127.0.0.1:PORT`` (or ``udp/``) unless ``loopback_only=False``;
+- even then, never a wildcard (``0.0.0.0``, ``[::]``: every interface), multicast or broadcast
+  address: a fleet across machines names the one address each process listens on or dials;
 - gossip is off for clients; for peers it is opt-in (``gossip=True``), because a peer mesh learns
   other peers' locators from the router and then dials them, i.e. beyond its explicit endpoints.
+
+Across machines (docs/multi_machine.md) the command line passes ``loopback_only=False`` for an
+endpoint the user typed (``mass-fleet router --listen``, ``agent``/``world --zenoh``); defaults and
+everything the code picks itself stay on loopback.
 
 Recommended single-machine layout: one router (``router_config``, ``mass-fleet router``, or the
 supervisor's own session in router mode) listens on ``tcp/127.0.0.1:<port>``; every agent, the
@@ -18,6 +24,7 @@ connected only to one peer hub do not either; clients connected to a router or t
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import re
 import socket
@@ -33,6 +40,7 @@ Mode = Literal["client", "peer", "router"]
 
 _ENDPOINT_RE = re.compile(r"(tcp|udp)/(?P<host>\[[0-9a-fA-F:]+\]|[A-Za-z0-9.\-]+):(?P<port>[0-9]{1,5})")
 _LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "[::1]"})
+_BROADCAST = ipaddress.IPv4Address("255.255.255.255")
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,21 +100,44 @@ def router_config(listen: Sequence[str], *, loopback_only: bool = True) -> zenoh
     return ZenohEndpoint(mode="router", listen=tuple(listen), loopback_only=loopback_only).to_config()
 
 
-def client_endpoint(connect: str) -> ZenohEndpoint:
+def client_endpoint(connect: str, *, loopback_only: bool = True) -> ZenohEndpoint:
     """The usual per-process endpoint: a client of the router at ``connect``."""
-    return ZenohEndpoint(mode="client", connect=(connect,))
+    return ZenohEndpoint(mode="client", connect=(connect,), loopback_only=loopback_only)
 
 
 def check_endpoint(endpoint: str, *, loopback_only: bool = True) -> str:
-    """Return ``endpoint`` if it reads ``tcp|udp/<host>:<port>`` (loopback host unless allowed)."""
+    """Return ``endpoint`` if it reads ``tcp|udp/<host>:<port>`` (loopback host unless allowed).
+
+    A host that is not one address (wildcard, multicast, broadcast) is refused either way.
+    """
     match = _ENDPOINT_RE.fullmatch(endpoint) if isinstance(endpoint, str) else None
     if match is None:
         raise EndpointError(f"zenoh endpoint {endpoint!r} must look like tcp/127.0.0.1:PORT")
     if int(match["port"]) > 65535:
         raise EndpointError(f"zenoh endpoint {endpoint!r}: port must be at most 65535")
+    if (why := _not_one_address(match["host"])) is not None:
+        raise EndpointError(f"zenoh endpoint {endpoint!r} is {why}: give the one address to use")
     if loopback_only and match["host"] not in _LOOPBACK_HOSTS:
         raise EndpointError(f"zenoh endpoint {endpoint!r} is not on loopback (127.0.0.1)")
     return endpoint
+
+
+def _not_one_address(host: str) -> str | None:
+    """Why ``host`` stands for more than one interface or receiver, or None (names resolve later)."""
+    try:
+        address = ipaddress.ip_address(host.strip("[]"))
+    except ValueError:
+        try:  # the shorthands the resolver also takes: "0" and "0x0" are 0.0.0.0, "127.1" is 127.0.0.1
+            address = ipaddress.IPv4Address(socket.inet_aton(host))
+        except OSError:
+            return None
+    if isinstance(address, ipaddress.IPv6Address) and address.ipv4_mapped is not None:
+        address = address.ipv4_mapped  # [::ffff:0:0] binds IPv4's 0.0.0.0
+    if address.is_unspecified:
+        return "a wildcard address (every interface)"
+    if address.is_multicast or address == _BROADCAST:
+        return "a multicast or broadcast address"
+    return None
 
 
 def free_tcp_endpoint(host: str = "127.0.0.1") -> str:

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from mass_fleet.comms import BusConnectError, EndpointError
-from mass_fleet.comms.zenoh_config import ZenohEndpoint, free_tcp_endpoint, router_config
+from mass_fleet.comms.zenoh_config import ZenohEndpoint, client_endpoint, free_tcp_endpoint, router_config
 
 
 def _get(config: object, key: str) -> object:
@@ -49,8 +49,8 @@ def test_that_a_peer_gossips_only_when_asked() -> None:
     ("kwargs", "message"),
     [
         ({"mode": "client", "connect": ("tcp/192.0.2.2:27447",)}, "is not on loopback"),
-        ({"mode": "client", "connect": ("tcp/0.0.0.0:27447",)}, "is not on loopback"),
-        ({"mode": "router", "listen": ("tcp/[::]:27447",)}, "is not on loopback"),
+        ({"mode": "client", "connect": ("tcp/0.0.0.0:27447",)}, "is a wildcard address"),
+        ({"mode": "router", "listen": ("tcp/[::]:27447",)}, "is a wildcard address"),
         ({"mode": "client"}, "needs at least one connect endpoint"),
         ({"mode": "client", "connect": ("tcp/127.0.0.1:1",), "listen": ("tcp/127.0.0.1:0",)}, "does not listen"),
         ({"mode": "router"}, "needs at least one listen endpoint"),
@@ -72,6 +72,40 @@ def test_that_a_non_loopback_endpoint_is_accepted_only_when_allowed() -> None:
     assert _get(endpoint.to_config(), "connect/endpoints") == ["tcp/198.51.100.5:27447"]
 
 
+def test_that_a_router_and_a_client_across_machines_keep_multicast_off() -> None:
+    # given the multi-machine layout: a router on a LAN address, a client dialling it by address or name
+    router = router_config(["tcp/127.0.0.1:27447", "tcp/198.51.100.1:27447"], loopback_only=False)
+    by_address = client_endpoint("tcp/198.51.100.1:27447", loopback_only=False).to_config()
+    by_name = client_endpoint("tcp/ground-station.example:27447", loopback_only=False).to_config()
+    # when / then the endpoints are exactly the given ones and no config scouts by multicast
+    assert _get(router, "listen/endpoints") == ["tcp/127.0.0.1:27447", "tcp/198.51.100.1:27447"]
+    assert _get(by_address, "connect/endpoints") == ["tcp/198.51.100.1:27447"]
+    assert _get(by_name, "connect/endpoints") == ["tcp/ground-station.example:27447"]
+    for config in (router, by_address, by_name):
+        assert _get(config, "scouting/multicast/enabled") is False
+    assert _get(by_address, "scouting/gossip/enabled") is False
+
+
+@pytest.mark.parametrize(
+    ("endpoint", "message"),
+    [
+        ("tcp/0.0.0.0:27447", "is a wildcard address"),
+        ("tcp/0:27447", "is a wildcard address"),
+        ("tcp/[::]:27447", "is a wildcard address"),
+        ("tcp/[::ffff:0:0]:27447", "is a wildcard address"),
+        ("udp/224.0.0.224:27446", "is a multicast or broadcast address"),
+        ("udp/[ff02::1]:27446", "is a multicast or broadcast address"),
+        ("udp/255.255.255.255:27446", "is a multicast or broadcast address"),
+    ],
+)
+def test_that_a_wildcard_multicast_or_broadcast_endpoint_is_refused_even_off_loopback(endpoint: str, message: str) -> None:
+    # given loopback_only off (a fleet across machines) / when / then only one named address is accepted
+    with pytest.raises(EndpointError, match=message):
+        ZenohEndpoint(mode="router", listen=(endpoint,), loopback_only=False)
+    with pytest.raises(EndpointError, match=message):
+        client_endpoint(endpoint, loopback_only=False)
+
+
 def test_that_a_free_endpoint_is_on_loopback_with_a_real_port() -> None:
     # given / when
     endpoint = free_tcp_endpoint()
@@ -89,3 +123,26 @@ def test_that_opening_a_client_with_no_router_fails_with_a_connect_error() -> No
     # when / then opening fails fast with our error type
     with pytest.raises(BusConnectError, match="cannot open zenoh session"):
         ZenohBus.open(ZenohEndpoint(mode="client", connect=(endpoint,)))
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["router", "--listen", "tcp/127.0.0.1:27447", "--listen", "tcp/0.0.0.0:27447"], "is a wildcard address"),
+        (["world", "scenario.yaml", "--zenoh", "tcp/[::]:27447"], "is a wildcard address"),
+        (["agent", "scenario.yaml", "--id", "1", "--zenoh", "udp/224.0.0.224:27446"], "is a multicast or broadcast address"),
+        (["agent", "scenario.yaml", "--id", "1", "--zenoh", "198.51.100.1:27447"], "must look like tcp/127.0.0.1:PORT"),
+    ],
+)
+def test_that_the_command_line_refuses_an_endpoint_that_is_not_one_address(argv: list[str], message: str) -> None:
+    # given the command line, which takes another machine's address for a fleet across machines
+    from click.testing import CliRunner
+
+    from mass_fleet.cli import main
+
+    # when an endpoint names every interface, a multicast group or no host
+    done = CliRunner().invoke(main, argv)
+    # then it stops before opening anything, naming the option and the endpoint
+    assert done.exit_code == 2, done.output
+    assert message in done.output and "Invalid value for '--" in done.output
+    assert done.exception is None or isinstance(done.exception, SystemExit)

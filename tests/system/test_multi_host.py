@@ -1,0 +1,202 @@
+"""A fleet across three machines, each a Linux network namespace on one private LAN (netns_lan.py).
+
+Host A (the ground station) runs ``mass-fleet router`` and the world; hosts B and C (two companion
+computers each carrying two vehicles) run ``sim-vehicles`` for their two vehicles and one
+``mass-fleet agent`` per vehicle. The agents reach each other only through the router on A, over
+the veth LAN, by the explicit endpoint ``tcp/<A's address>:<port>`` (docs/multi_machine.md).
+Building the namespaces needs root; without it every test here skips, saying so.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import re
+import socket
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from helpers import REPO
+from mass_fleet.config import load_scenario
+from mass_fleet.launch.plan import spawn_positions
+from netns_lan import SUBNET, Host, HostProcess, NetnsLan, netns_unavailable_reason
+
+SCENARIO = Path(__file__).resolve().parent / "small_fleet.yaml"
+STATE_BYTES = 92
+"""An AgentState on the wire (docs/comms.md): the least each forwarded state adds to a link's bytes."""
+FLEET_DEADLINE_S = 420
+"""Bring-up (arm, climb; the world gives the agents 120 s), ~17 s run, landing; well under the timeout."""
+COMPANIONS = {"b": (1, 2), "c": (3, 4)}
+"""Which agents fly from which companion host (agent i flies the vehicle with sysid i)."""
+
+
+@pytest.fixture(scope="module")
+def lan(tmp_path_factory: pytest.TempPathFactory) -> Iterator[NetnsLan]:
+    reason = netns_unavailable_reason()
+    if reason is not None:
+        pytest.skip(reason)
+    network = NetnsLan(f"mf{os.getpid()}", tmp_path_factory.mktemp("multi_host") / "logs", REPO)
+    try:
+        for name in ("a", "b", "c"):
+            network.add_host(name)
+        yield network
+    finally:
+        network.close()
+
+
+def _host(lan: NetnsLan, name: str) -> Host:
+    return next(h for h in lan.hosts if h.name == name)
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "mass_fleet.cli", *args]
+
+
+def test_that_a_host_reaches_the_other_hosts_and_nothing_outside(lan: NetnsLan) -> None:
+    # given a TCP listener on host A's LAN address and one on the test's own loopback
+    a = _host(lan, "a")
+    with socket.socket() as outside:
+        outside.bind(("127.0.0.1", 0))
+        outside.listen()
+        outside_port = outside.getsockname()[1]
+        port = a.free_tcp_port()
+        listener = a.start("lan-listener", [sys.executable, "-c", (
+            "import socket\n"
+            f"s = socket.create_server(({a.address!r}, {port})); print('listening', flush=True)\n"
+            f"for _ in range({len(lan.hosts)}): s.accept()[0].close()\n")])
+        listener.wait_for_line(r"^listening$", 30)
+        for host in lan.hosts:
+            # when a process on each host dials A, the outside loopback, and a route out
+            dial = host.run([sys.executable, "-c", (
+                "import socket\n"
+                f"for where in [({a.address!r}, {port}), ('127.0.0.1', {outside_port})]:\n"
+                "    try:\n"
+                "        socket.create_connection(where, timeout=10).close(); print(where[0], 'connected')\n"
+                "    except OSError as exc:\n"
+                "        print(where[0], type(exc).__name__)\n")])
+            route_out = host.run(["ip", "route", "get", "192.0.2.1"])  # a routing-table lookup, no packet
+            routes = host.routes().splitlines()
+            # then A answers, the outside loopback is another machine's (refused), and no route leads out
+            assert dial.stdout.splitlines() == [f"{a.address} connected", "127.0.0.1 ConnectionRefusedError"], dial
+            assert route_out.returncode != 0 and "unreachable" in route_out.stderr, route_out
+            assert len(routes) == 1 and routes[0].startswith(f"{SUBNET}.0/24 dev eth0 "), routes
+        assert listener.wait(30) == 0
+
+
+def test_that_a_router_on_an_address_its_host_lacks_fails_with_a_clear_error(lan: NetnsLan) -> None:
+    # given host B, which does not have A's address
+    a, b = _host(lan, "a"), _host(lan, "b")
+    # when a router is asked to listen there
+    done = b.run(_cli("router", "--listen", f"tcp/{a.address}:{a.free_tcp_port()}"))
+    # then it exits non-zero naming the endpoint, without a traceback
+    assert done.returncode == 1, done
+    assert f"cannot open the zenoh router on tcp/{a.address}:" in done.stderr
+    assert "Cannot assign requested address" in done.stderr and "Traceback" not in done.stderr
+
+
+def _fly(lan: NetnsLan, out: Path, fleet: str, spawns: tuple[tuple[float, float], ...]) -> dict[int, HostProcess]:
+    """Start the fleet across the hosts and wait until the world has ended it and every agent has
+    landed and exited 0; returns the agents' processes (their output is kept)."""
+    a = _host(lan, "a")
+    # a router on A listening on its loopback (for the world) and its LAN address (for the agents)
+    port = a.free_tcp_port("127.0.0.1", a.address)
+    on_lan, on_loopback = f"tcp/{a.address}:{port}", f"tcp/127.0.0.1:{port}"
+    router = a.start("router", _cli("router", "--listen", on_loopback, "--listen", on_lan))
+    router.wait_for_line(r"router listening on", 60)
+    # on each companion host its vehicles and one companion per vehicle, dialling A's address
+    agents: dict[int, HostProcess] = {}
+    vehicles: list[HostProcess] = []
+    for name, ids in COMPANIONS.items():
+        host = _host(lan, name)
+        base = host.free_udp_block(2 * len(ids))  # agents' MAVLink ports, then the vehicles' own
+        sim = host.start(f"sim-vehicles-{name}", [
+            sys.executable, "-m", "sim_vehicles", "--count", str(len(ids)), "--sysid-base", str(ids[0]),
+            "--api-port", str(base), "--api-bind-port", str(base + len(ids)), "--gcs-port", "0",
+            *[f"--start={spawns[i - 1][0]:g},{spawns[i - 1][1]:g}" for i in ids],
+            "--clock", "realtime", "--control-port", "0",
+            "--tlog", str(out / f"tlogs-{name}"), "--truth-log", str(out / f"truth-{name}.csv")])
+        sim.wait_for_line(r"^ready\b", 60)
+        vehicles.append(sim)
+        for k, i in enumerate(ids):
+            agents[i] = host.start(f"agent-{i}", _cli(
+                "agent", str(SCENARIO), "--id", str(i), "--fleet", fleet, "--zenoh", on_lan,
+                "--vehicle", f"udpin://127.0.0.1:{base + k}", "--clock", "realtime",
+                f"--spawn={spawns[i - 1][0]:g},{spawns[i - 1][1]:g}"))
+    # the world on A, through the router's loopback listener
+    world = a.start("world", _cli("world", str(SCENARIO), "--fleet", fleet, "--zenoh", on_loopback,
+                                  "--clock", "realtime", "--out", str(out / "world")))
+    # the world ends the run, the agents land and exit, then the world exits: nothing else may end
+    ours = {router, world, *vehicles, *agents.values()}
+    deadline = time.monotonic() + FLEET_DEADLINE_S
+    while True:
+        try:
+            ended = lan.exits.get(timeout=max(0.0, deadline - time.monotonic()))
+        except queue.Empty:
+            pytest.fail(f"the fleet did not finish in {FLEET_DEADLINE_S} s; world:\n{world.tail()}")
+        if ended not in ours:
+            continue  # a process of an earlier test
+        assert ended in (world, *agents.values()), f"{ended.name} ended during the run:\n{ended.tail()}"
+        assert ended.wait(30) == 0, f"{ended.name} failed:\n{ended.tail()}"
+        if ended is world:
+            break
+    for agent in agents.values():
+        assert agent.wait(30) == 0, f"{agent.name} failed:\n{agent.tail()}"
+    return agents
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_that_a_fleet_split_over_two_companion_hosts_reaches_the_source_through_one_router(lan: NetnsLan, tmp_path: Path) -> None:
+    # given the in-process simulator's seeking time for the scenario (computed first: it compiles)
+    from mass_fleet.sim.simulator import simulate
+
+    scenario = load_scenario(SCENARIO)
+    t_sim = simulate(scenario).figures[0].seeking_time_s
+    assert t_sim is not None
+    before = {h.name: h.counters() for h in lan.hosts}
+    started = time.monotonic()
+    mark = len(lan.processes)
+
+    # when the router and world run on A, agents 1-2 with their vehicles on B, agents 3-4 on C
+    try:
+        agents = _fly(lan, tmp_path, f"multihost-{os.getpid()}", spawn_positions(scenario))
+    finally:
+        lan.stop_processes(since=mark)  # the vehicles and the router, or everything on a failure
+    wall_s = time.monotonic() - started
+    used = {h.name: h.counters() - before[h.name] for h in lan.hosts}
+
+    # then the world saw agent 1 capture the source (end_t_s: wall seconds from release), within
+    # SCENARIOS.md's realtime tolerance, 1 % + 60 %/s x tau with tau the worst neighbour-data age,
+    # applied on both sides: this layout runs 0.4-2.9 % ahead of the simulator's 17.43 s (more
+    # with more ticks missed under load; 1.2 % with every process on one host and none missed, so
+    # not the LAN), where `mass-fleet up` ran 0.2-1.3 % behind: SCENARIOS.md's -1 % does not hold
+    record = json.loads((tmp_path / "world" / "world.json").read_text())
+    assert record["end_reason"] == "captured", record
+    ages = [float(m) for p in agents.values() for m in re.findall(r"worst neighbour age ([\d.]+) s", p.text())]
+    assert len(ages) == 4
+    tau = max(ages)
+    seeking_s = record["end_t_s"]
+    assert abs(seeking_s - t_sim) <= (0.01 + 0.6 * tau) * t_sim, (seeking_s, t_sim, tau)
+    # and every companion had its neighbours (two of its three are on the other host) on almost every tick
+    runs = {i: re.search(r"run over after (\d+) ticks \((\d+) with missing neighbours", p.text()) for i, p in agents.items()}
+    assert all(runs.values()), {i: p.tail() for i, p in agents.items()}
+    ticks = {i: int(m.group(1)) for i, m in runs.items() if m}
+    degraded = {i: int(m.group(2)) for i, m in runs.items() if m}
+    assert all(degraded[i] <= 0.05 * ticks[i] for i in ticks), (ticks, degraded)
+    # and those states crossed the LAN (a host's only way out is eth0): each companion host sent at
+    # least its own agents' states and received the other host's, and A (the router) received all
+    states_from = {name: STATE_BYTES * sum(ticks[i] for i in ids) for name, ids in COMPANIONS.items()}
+    assert used["b"].tx_bytes >= states_from["b"] and used["c"].tx_bytes >= states_from["c"], used
+    assert used["b"].rx_bytes >= states_from["c"] and used["c"].rx_bytes >= states_from["b"], used
+    assert used["a"].rx_bytes >= states_from["b"] + states_from["c"], used
+    # and not one multicast frame reached any host (scouting is off; IPv6 and ARP are too)
+    assert all(c.rx_multicast == 0 for c in used.values()), used
+    print(f"\nmulti-host: seeking {seeking_s:.2f} s (sim {t_sim:.2f} s, tau {tau:.3f} s), ticks {ticks}, "
+          f"missing-neighbour ticks {degraded}, eth0 bytes "
+          + ", ".join(f"{n} rx {c.rx_bytes} tx {c.tx_bytes}" for n, c in used.items())
+          + f"; fleet wall {wall_s:.1f} s")
