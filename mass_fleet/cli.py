@@ -144,7 +144,9 @@ def sweep(scenario_file: Path, seeds: int, overrides: tuple[str, ...], out_dir: 
               help="stubs: start sim-vehicles; external: start none and fly fleet.vehicles.urls "
                    "(PX4/ArduPilot SITL, real airframes; realtime only).")
 @click.option("--zenoh-router", default=None, metavar="ENDPOINT",
-              help="Connect through this Zenoh router (mass-fleet router) instead of one inside this process.")
+              callback=lambda ctx, param, value: value if value is None else _typed_endpoints(ctx, param, value),
+              help="Connect through this Zenoh router (mass-fleet router, tcp/HOST:PORT, HOST possibly another "
+                   "machine) instead of one inside this process.")
 @click.option("--restart-agents", type=click.IntRange(min=0), default=0, show_default=True,
               help="Start a companion that dies in flight again, up to this many times (it re-joins the fleet).")
 @set_option
@@ -205,8 +207,24 @@ def _spawn(value: str | None) -> tuple[float, float] | None:
     return n, e
 
 
+def _typed_endpoints(ctx: click.Context, param: click.Parameter, value: Any) -> Any:
+    """Endpoints typed on the command line may name another machine (docs/multi_machine.md), but
+    always one address: never a wildcard, multicast or broadcast one."""
+    from mass_fleet.comms.errors import EndpointError
+    from mass_fleet.comms.zenoh_config import check_endpoint
+
+    try:
+        for endpoint in (value,) if isinstance(value, str) else value:
+            check_endpoint(endpoint, loopback_only=False)
+    except EndpointError as exc:
+        raise click.BadParameter(str(exc)) from None
+    return value
+
+
 zenoh_option = click.option("--zenoh", "zenoh_endpoint", default="tcp/127.0.0.1:7447", show_default=True,
-                            help="Zenoh router to connect to (client mode; multicast scouting is always off).")
+                            callback=_typed_endpoints,
+                            help="Zenoh router to connect to, tcp/HOST:PORT; HOST may be another machine's "
+                                 "address (client mode; multicast scouting is always off).")
 fleet_option = click.option("--fleet", default=None, help="Fleet id in the Zenoh keys mass/<fleet>/... [default: the scenario name].")
 clock_option = click.option("--clock", type=click.Choice(["realtime", "lockstep"]), default="realtime", show_default=True)
 
@@ -246,7 +264,7 @@ def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_end
     config = AgentConfig(agent_id, vehicle_url or default_url, clock,  # type: ignore[arg-type]
                          _spawn(spawn) or (float(origin[0]), float(origin[1])),
                          start_m=(float(start[0]), float(start[1])), tlog=tlog)
-    with ZenohBus.open(client_endpoint(zenoh_endpoint)) as bus:
+    with ZenohBus.open(client_endpoint(zenoh_endpoint, loopback_only=False)) as bus:
         node = AgentNode(scenario, config, bus, fleet or scenario.name)
         try:
             node.run()
@@ -269,11 +287,11 @@ def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_end
 def world(scenario_file: Path, zenoh_endpoint: str, fleet: str | None, clock: str, vehicles_control: str | None,
           out_dir: Path, overrides: tuple[str, ...], log_level: str) -> None:
     """The world: ground truth, the sim clock (lockstep conductor), release and end of the run."""
+    import signal
+
     from mass_fleet.comms.zenoh_bus import ZenohBus
     from mass_fleet.comms.zenoh_config import client_endpoint
     from mass_fleet.config.loader import load_scenario
-    import signal
-
     from mass_fleet.world.conductor import WorldStopped, run_world
     from mass_fleet.world.vehicle_control import VehicleControl
 
@@ -287,7 +305,7 @@ def world(scenario_file: Path, zenoh_endpoint: str, fleet: str | None, clock: st
     signal.signal(signal.SIGTERM, stop)  # the supervisor stops us so: still write world.json
     signal.signal(signal.SIGINT, stop)
     try:
-        with ZenohBus.open(client_endpoint(zenoh_endpoint)) as bus:
+        with ZenohBus.open(client_endpoint(zenoh_endpoint, loopback_only=False)) as bus:
             record = run_world(scenario, bus, fleet or scenario.name, clock, control, out_dir)  # type: ignore[arg-type]
     except WorldStopped as exc:
         click.echo(f"world: stopped by {exc}; world.json written", err=True)
@@ -298,7 +316,9 @@ def world(scenario_file: Path, zenoh_endpoint: str, fleet: str | None, clock: st
 
 @main.command()
 @click.option("--listen", "listen", multiple=True, default=["tcp/127.0.0.1:7447"], show_default=True,
-              help="Endpoint(s) to listen on (repeatable).")
+              callback=_typed_endpoints,
+              help="Endpoint(s) to listen on, tcp/ADDRESS:PORT (repeatable); for agents on other machines "
+                   "give this machine's address on their network (never 0.0.0.0).")
 @click.option("--log-level", default="info", show_default=True)
 @_friendly_errors
 def router(listen: tuple[str, ...], log_level: str) -> None:
@@ -308,12 +328,16 @@ def router(listen: tuple[str, ...], log_level: str) -> None:
 
     import zenoh
 
+    from mass_fleet.comms.errors import BusConnectError
     from mass_fleet.comms.zenoh_config import router_config
 
     _logging(log_level)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    session = zenoh.open(router_config(list(listen)))
+    try:
+        session = zenoh.open(router_config(list(listen), loopback_only=False))
+    except zenoh.ZError as exc:  # e.g. an address this machine does not have, or a port in use
+        raise BusConnectError(f"cannot open the zenoh router on {', '.join(listen)}: {exc}") from None
     click.echo(f"router listening on {', '.join(listen)}", err=True)
     try:
         while not stop.wait(0.5):

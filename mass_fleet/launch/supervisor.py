@@ -531,7 +531,7 @@ def _open_client(endpoint: str) -> Any:
     from mass_fleet.comms.zenoh_config import client_endpoint
 
     try:
-        return zenoh.open(client_endpoint(endpoint).to_config())
+        return zenoh.open(client_endpoint(endpoint, loopback_only=False).to_config())
     except zenoh.ZError as exc:
         raise LaunchError(f"cannot reach the zenoh router at {endpoint}: {exc}") from None
 
