@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
 PAUSE = "import signal\nwhile True: signal.pause()\n"
@@ -65,3 +66,24 @@ class FakeCommands:
 
     def agent(self, plan: object, agent_id: int) -> list[str]:
         return self.agents.get(agent_id, self.agent_default)
+
+
+def gone_within(pid: int, timeout_s: float) -> bool:
+    """True once ``pid`` has exited (or was never there), waiting on its pidfd up to ``timeout_s``.
+
+    For a process that is not our child (a grandchild), SIGKILL is delivered asynchronously: it
+    may still be running for a moment after the signal was sent.
+    """
+    import select
+
+    from mass_fleet.launch.processes import pid_alive
+
+    try:
+        fd = os.pidfd_open(pid)
+    except ProcessLookupError:
+        return True
+    try:
+        select.select([fd], [], [], timeout_s)
+    finally:
+        os.close(fd)
+    return not pid_alive(pid)

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 import pytest
-from launch_helpers import ignores_sigterm, never_ready, ready_then_exit, ready_then_hang, with_grandchild
+from launch_helpers import gone_within, ignores_sigterm, never_ready, ready_then_exit, ready_then_hang, with_grandchild
 
 from mass_fleet.launch.errors import ChildExited, LaunchError, ReadinessTimeout
 from mass_fleet.launch.processes import ProcessRunner, pid_alive
@@ -93,7 +93,7 @@ def test_that_stopping_a_child_also_ends_its_grandchildren(tmp_path: Path) -> No
 
     pid, grandchild = asyncio.run(main())
     assert not pid_alive(pid)
-    assert not pid_alive(grandchild)
+    assert gone_within(grandchild, 10.0)  # killed with its group; not our child, so it dies a moment later
 
 
 def test_that_an_exception_in_the_supervisor_still_stops_every_child(tmp_path: Path) -> None:
