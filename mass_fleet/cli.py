@@ -315,6 +315,34 @@ def world(scenario_file: Path, zenoh_endpoint: str, fleet: str | None, clock: st
 
 
 @main.command()
+@click.argument("autopilot", type=click.Choice(["px4", "ardupilot"]))
+@click.argument("scenario_file", type=click.Path(path_type=Path))
+@set_option
+@_friendly_errors
+def sitl(autopilot: str, scenario_file: Path, overrides: tuple[str, ...]) -> None:
+    """Print the SITL launch lines (one instance per agent, each at its start point) and the
+    fleet.vehicles section that flies them with `up --vehicles external`."""
+    from mass_fleet.config.loader import load_scenario
+    from mass_fleet.launch.sitl import ardupilot_plan, px4_plan
+
+    scenario = load_scenario(scenario_file, overrides)
+    if autopilot == "px4":
+        plan = px4_plan(scenario)
+        where = "in PX4-Autopilot after `make px4_sitl`, each in its own terminal, in this order:"
+        comment = "PX4 SITL instances 1..N (MAV_SYS_ID 2..N+1)"
+    else:
+        plan = ardupilot_plan(scenario)
+        where = "in ardupilot/, each in its own terminal, instance 0 first (it stops older SITLs):"
+        comment = "ArduCopter SITL instances 0..N-1 (SYSID_THISMAV 1..N), SERIAL0"
+    click.echo(f"# {scenario.name}: {scenario.fleet.agent_count} {autopilot} SITL instances; run {where}")
+    for command in plan.commands:
+        click.echo(command)
+    click.echo("\n# then, in the scenario's fleet section:")
+    click.echo(plan.vehicles_yaml(comment))
+    click.echo(f"\n# and fly them: ./dev mass-fleet up {scenario_file} --vehicles external --clock realtime")
+
+
+@main.command()
 @click.option("--listen", "listen", multiple=True, default=["tcp/127.0.0.1:7447"], show_default=True,
               callback=_typed_endpoints,
               help="Endpoint(s) to listen on, tcp/ADDRESS:PORT (repeatable); for agents on other machines "
