@@ -177,6 +177,8 @@ class AgentNode:
         Realtime: at 20 Hz on the wall clock. Lockstep: once per vehicle step (each brings new
         telemetry), on the vehicle's clock, so the setpoint stream keeps pace with the simulated
         autopilot however fast the conductor runs it (its COM_OF_LOSS_T is in vehicle time too).
+        Not before the vehicle's time is known: a phase entered at "time 0" while the world had
+        already stepped the vehicles for seconds would time out at the next stamp.
         """
         deadline = time.monotonic() + timeout_s
         next_step = time.monotonic()
@@ -186,8 +188,8 @@ class AgentNode:
             if self.cfg.clock == "lockstep":
                 p = self.client.position
                 stamp = None if p is None else p.time_boot_ms
-                if stamp != last_ms:
-                    machine.step(0.0 if stamp is None else stamp / 1000.0)
+                if stamp is not None and stamp != last_ms:
+                    machine.step(stamp / 1000.0)
                     last_ms = stamp
                 self._select(0.05)
                 self.client.poll()
@@ -208,6 +210,8 @@ class AgentNode:
                                acc_hor_max_m_s2=self.s.fleet.limits.accel_max_m_s2)
         self.machine = BringUp(self.client, Target(self.altitude, 0.0, 0.0), config, self._on_status)
         self._set_phase(AgentPhase.CONNECT)
+        if self.cfg.clock == "lockstep":
+            self.client.discard_pending()  # telemetry queued during warm-up carries an old vehicle time
         self._run_machine(self.machine, lambda: self.machine.ready, self.cfg.ready_timeout_s)
         self._set_phase(AgentPhase.READY)
 

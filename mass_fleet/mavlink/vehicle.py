@@ -298,6 +298,22 @@ class VehicleClient:
         self._service(self.clock())
         return handled
 
+    def discard_pending(self) -> int:
+        """Drop, unparsed, the datagrams already queued on a UDP link (stale after a long pause); returns how many."""
+        if self.url.scheme not in ("udpin", "udpout") or self.fileno() < 0:
+            return 0
+        dropped = 0
+        for _ in range(MAX_READS_PER_POLL):
+            try:
+                data = self._conn.recv(65536)
+            except OSError:
+                break
+            if not data:
+                break
+            dropped += 1
+        self.counters["rx_discarded"] += dropped
+        return dropped
+
     def _parse(self, data: bytes, datagram: bool) -> int:
         codec = self._conn.mav
         try:
