@@ -142,8 +142,11 @@ def sweep(scenario_file: Path, seeds: int, overrides: tuple[str, ...], out_dir: 
               help="Output folder (must be new or empty) [default: runs/<scenario>-<clock>-<time>].")
 @set_option
 @click.option("--echo", is_flag=True, help="Also print every process's log lines, prefixed with its name.")
+@click.option("--secrets", "secrets_dir", type=click.Path(path_type=Path), default=None,
+              help="Fleet secrets (mass-fleet keygen): signed MAVLink, authenticated Zenoh with access control.")
 @_friendly_errors
-def up(scenario_file: Path, clock: str, out_dir: Path | None, overrides: tuple[str, ...], echo: bool) -> None:
+def up(scenario_file: Path, clock: str, out_dir: Path | None, overrides: tuple[str, ...], echo: bool,
+       secrets_dir: Path | None) -> None:
     """Bring the whole fleet up on this machine: vehicles, world, one companion per agent."""
     import time
 
@@ -155,7 +158,8 @@ def up(scenario_file: Path, clock: str, out_dir: Path | None, overrides: tuple[s
 
     scenario = load_scenario(scenario_file, overrides)
     out_dir = out_dir or Path("runs") / f"{scenario.name}-{clock}-{time.strftime('%Y%m%d-%H%M%S')}"
-    outcome = run_fleet(scenario_file, overrides, clock, out_dir, options=FleetOptions(echo=echo))  # type: ignore[arg-type]
+    outcome = run_fleet(scenario_file, overrides, clock, out_dir, options=FleetOptions(echo=echo),  # type: ignore[arg-type]
+                        secrets_dir=secrets_dir)
     extra: dict[str, object] = {"outcome": outcome.outcome}  # the fleet id (random) is in run.json
     if outcome.failed_process:
         extra["failed_process"] = outcome.failed_process
@@ -202,6 +206,35 @@ zenoh_option = click.option("--zenoh", "zenoh_endpoint", default="tcp/127.0.0.1:
                             help="Zenoh router to connect to (client mode; multicast scouting is always off).")
 fleet_option = click.option("--fleet", default=None, help="Fleet id in the Zenoh keys mass/<fleet>/... [default: the scenario name].")
 clock_option = click.option("--clock", type=click.Choice(["realtime", "lockstep"]), default="realtime", show_default=True)
+secrets_option = click.option("--secrets", "secrets_dir", type=click.Path(path_type=Path), default=None,
+                              help="Fleet secrets directory (mass-fleet keygen) [default: no signing, no Zenoh auth].")
+
+
+def _load_secrets(secrets_dir: Path | None) -> Any:
+    """FleetSecrets or None; permission warnings go to stderr."""
+    if secrets_dir is None:
+        return None
+    from mass_fleet.security import FleetSecrets
+
+    secrets = FleetSecrets.load(secrets_dir)
+    for warning in secrets.warnings:
+        click.echo(f"mass-fleet: warning: {warning}", err=True)
+    return secrets
+
+
+@main.command()
+@click.argument("directory", type=click.Path(path_type=Path))
+@click.option("--agents", "agent_count", type=click.IntRange(min=1), default=7, show_default=True,
+              help="Make Zenoh credentials for agents 1..N.")
+@click.option("--force", is_flag=True, help="Replace existing secrets (vehicles with the old key are locked out).")
+@_friendly_errors
+def keygen(directory: Path, agent_count: int, force: bool) -> None:
+    """Make a fleet's secrets: MAVLink signing key (PX4 key-file format) and Zenoh users/passwords."""
+    from mass_fleet.security import generate_secrets
+
+    secrets = generate_secrets(directory, agent_count, force=force)
+    click.echo(f"{directory}: MAVLink signing key {secrets.signing_key_file.name} (PX4: copy to "
+               f"/mavlink/mavlink-signing-key.bin on the SD card); Zenoh users {', '.join(secrets.roles)}")
 
 
 @main.command()
@@ -214,10 +247,11 @@ clock_option = click.option("--clock", type=click.Choice(["realtime", "lockstep"
 @clock_option
 @click.option("--spawn", default=None, help="N,E of the vehicle's local origin in the fleet frame [default: the agent's start].")
 @set_option
+@secrets_option
 @click.option("--log-level", default="info", show_default=True)
 @_friendly_errors
 def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_endpoint: str, fleet: str | None,
-          clock: str, spawn: str | None, overrides: tuple[str, ...], log_level: str) -> None:
+          clock: str, spawn: str | None, overrides: tuple[str, ...], secrets_dir: Path | None, log_level: str) -> None:
     """One agent's companion process: bring the vehicle up, fly the law with the neighbours, land."""
     from mass_fleet.agent.node import AgentConfig, AgentNode
     from mass_fleet.comms.zenoh_bus import ZenohBus
@@ -230,9 +264,13 @@ def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_end
     if agent_id > scenario.fleet.agent_count:
         raise click.BadParameter(f"the scenario has agents 1..{scenario.fleet.agent_count}", param_hint="--id")
     start = build.start_positions(scenario)[agent_id - 1]
+    secrets = _load_secrets(secrets_dir)
+    key = secrets.signing_key() if secrets else None
     config = AgentConfig(agent_id, vehicle_url or f"udpin://127.0.0.1:{14540 + agent_id - 1}", clock,  # type: ignore[arg-type]
-                         _spawn(spawn) or (float(start[0]), float(start[1])))
-    with ZenohBus.open(client_endpoint(zenoh_endpoint)) as bus:
+                         _spawn(spawn) or (float(start[0]), float(start[1])),
+                         signing_key=key.key if key else None, signing_timestamp=key.timestamp if key else 0)
+    auth = secrets.agent_credentials(agent_id) if secrets else None
+    with ZenohBus.open(client_endpoint(zenoh_endpoint, auth)) as bus:
         node = AgentNode(scenario, config, bus, fleet or scenario.name)
         try:
             node.run()
@@ -250,10 +288,11 @@ def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_end
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("."), show_default=True,
               help="Where world.json goes.")
 @set_option
+@secrets_option
 @click.option("--log-level", default="info", show_default=True)
 @_friendly_errors
 def world(scenario_file: Path, zenoh_endpoint: str, fleet: str | None, clock: str, vehicles_control: str | None,
-          out_dir: Path, overrides: tuple[str, ...], log_level: str) -> None:
+          out_dir: Path, overrides: tuple[str, ...], secrets_dir: Path | None, log_level: str) -> None:
     """The world: ground truth, the sim clock (lockstep conductor), release and end of the run."""
     from mass_fleet.comms.zenoh_bus import ZenohBus
     from mass_fleet.comms.zenoh_config import client_endpoint
@@ -264,7 +303,9 @@ def world(scenario_file: Path, zenoh_endpoint: str, fleet: str | None, clock: st
     _logging(log_level)
     scenario = load_scenario(scenario_file, overrides)
     control = VehicleControl(vehicles_control) if vehicles_control else None
-    with ZenohBus.open(client_endpoint(zenoh_endpoint)) as bus:
+    secrets = _load_secrets(secrets_dir)
+    auth = secrets.credentials("world") if secrets else None
+    with ZenohBus.open(client_endpoint(zenoh_endpoint, auth)) as bus:
         record = run_world(scenario, bus, fleet or scenario.name, clock, control, out_dir)  # type: ignore[arg-type]
     click.echo(f"world: run over ({record.end_reason}) at t = {record.end_t_s:.2f} s, {record.ticks} ticks, "
                f"{record.wall_s:.1f} s wall")
@@ -273,9 +314,10 @@ def world(scenario_file: Path, zenoh_endpoint: str, fleet: str | None, clock: st
 @main.command()
 @click.option("--listen", "listen", multiple=True, default=["tcp/127.0.0.1:7447"], show_default=True,
               help="Endpoint(s) to listen on (repeatable).")
+@secrets_option
 @click.option("--log-level", default="info", show_default=True)
 @_friendly_errors
-def router(listen: tuple[str, ...], log_level: str) -> None:
+def router(listen: tuple[str, ...], secrets_dir: Path | None, log_level: str) -> None:
     """A Zenoh router for a fleet (multicast scouting off; agents connect to it as clients)."""
     import signal
     import threading
@@ -287,8 +329,14 @@ def router(listen: tuple[str, ...], log_level: str) -> None:
     _logging(log_level)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    session = zenoh.open(router_config(list(listen)))
-    click.echo(f"router listening on {', '.join(listen)}", err=True)
+    secrets = _load_secrets(secrets_dir)
+    access = secrets.router_access() if secrets else None
+    try:
+        session = zenoh.open(router_config(list(listen), access=access))
+    except zenoh.ZError as exc:
+        raise click.ClickException(f"cannot open the zenoh router on {', '.join(listen)}: {exc}") from None
+    click.echo(f"router listening on {', '.join(listen)}" + (" (users and access control from "
+               f"{secrets_dir})" if secrets else ""), err=True)
     try:
         while not stop.wait(0.5):
             pass

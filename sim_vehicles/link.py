@@ -18,6 +18,8 @@ from typing import Any, BinaryIO
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sim_vehicles.signing import REJECTED_REASON, LinkSigning
+
 log = logging.getLogger(__name__)
 PEER_TIMEOUT_S = 10.0
 RCVBUF_BYTES = 4 * 1024 * 1024
@@ -45,7 +47,7 @@ class UdpLink:
     """One MAVLink-over-UDP endpoint: own codec (sequence numbers), peers, counters."""
 
     def __init__(self, name: str, sysid: int, bind: tuple[str, int], remote: tuple[str, int] | None,
-                 counters: Counter[str], tlog: TlogWriter | None = None) -> None:
+                 counters: Counter[str], tlog: TlogWriter | None = None, link_id: int = 0) -> None:
         self.name = name
         self.remote = remote
         self.counters = counters
@@ -60,6 +62,8 @@ class UdpLink:
         self.local = self.sock.getsockname()
         self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
         self.mav.robust_parsing = True
+        self.signing = LinkSigning(self.mav, counters, link_id)
+        """Off until enabled (then frames failing the signature rules arrive as counted BAD_DATA)."""
         self.peers: dict[tuple[str, int], float] = {}
         self._targets: list[tuple[str, int]] = [remote] if remote else []
         self._next_prune = time.monotonic() + 1.0
@@ -100,6 +104,8 @@ class UdpLink:
             for msg in msgs:
                 if msg.get_type() == "BAD_DATA":
                     reason = str(getattr(msg, "reason", ""))
+                    if reason == REJECTED_REASON:  # counted by self.signing
+                        continue
                     c["rx_bad_crc" if "CRC" in reason else
                       "rx_unknown_msgid" if "unknown" in reason.lower() else "rx_bad_data"] += 1
                     continue
@@ -140,7 +146,8 @@ class UdpLink:
 
     # ------------------------------------------------------------------ send
     def send(self, msg: Any) -> None:
-        """Pack with this link's codec and send to every current peer."""
+        """Pack with this link's codec (signed if signing is on) and send to every current peer."""
+        self.signing.before_send()
         try:
             frame = msg.pack(self.mav)
         except Exception:  # noqa: BLE001 - a value out of range must not kill the loop

@@ -28,6 +28,8 @@ from sim_vehicles.control_ops import service
 from sim_vehicles.dynamics import FleetDynamics
 from sim_vehicles.link import TlogWriter, UdpLink
 from sim_vehicles.profiles import make_profile
+from sim_vehicles.services import statustext
+from sim_vehicles.signing import VehicleSigning, read_key_file, rejects
 from sim_vehicles.telemetry import (EARTH_RADIUS_M, NORMAL_RATES_HZ, ONBOARD_RATES_HZ, STREAMABLE, Snapshot,
                                     StreamScheduler, VehicleInfo, build)
 from sim_vehicles.truth import TruthLog
@@ -65,6 +67,9 @@ class ServerConfig:
     """Sim seconds before the position estimate is valid (None: 0 for PX4, 1 for ArduPilot)."""
     api_remote_ports: list[int] | None = None
     """Explicit remote port per vehicle (overrides api_port + i; used by tests)."""
+    signing_key_file: str | None = None
+    """PX4 key file (32-byte key + 8-byte LE timestamp): sign everything, accept only signed input
+    except HEARTBEAT/RADIO_STATUS/ADSB_VEHICLE/COLLISION. None = signing off (everything accepted)."""
 
 
 @dataclass
@@ -75,6 +80,7 @@ class Vehicle:
     scheds: list[StreamScheduler]
     counters: Counter[str] = field(default_factory=Counter)
     tlog: TlogWriter | None = None
+    signing: VehicleSigning = field(default_factory=lambda: VehicleSigning([]))
 
 
 class FleetServer:
@@ -92,6 +98,7 @@ class FleetServer:
         self.profile = make_profile(cfg.autopilot)
         ekf_delay = cfg.ekf_delay_s if cfg.ekf_delay_s is not None else (1.0 if cfg.autopilot == "ardupilot" else 0.0)
         starts = cfg.starts or [(0.0, 5.0 * i) for i in range(cfg.count)]
+        key = read_key_file(cfg.signing_key_file) if cfg.signing_key_file else None  # SigningKeyError first
         if len(starts) != cfg.count:
             raise ValueError(f"{len(starts)} --start values for {cfg.count} vehicles")
         self.sel = selectors.DefaultSelector()
@@ -119,6 +126,9 @@ class FleetServer:
             if cfg.gcs_port:
                 bind = cfg.gcs_bind_port + i if cfg.gcs_bind_port else 0
                 self._add_link(vehicle, f"v{sysid}/gcs", bind, cfg.gcs_port, NORMAL_RATES_HZ)
+            vehicle.signing = VehicleSigning([link.signing for link in vehicle.links])
+            if key is not None:
+                vehicle.signing.enable(*key)
             self.vehicles.append(vehicle)
             self.by_sysid[sysid] = i
         self.truth = TruthLog(cfg.truth_log, [v.ap.sysid for v in self.vehicles]) if cfg.truth_log else None
@@ -134,7 +144,7 @@ class FleetServer:
 
     def _add_link(self, vehicle: Vehicle, name: str, bind: int, remote: int, rates: dict[int, float]) -> None:
         link = UdpLink(name, vehicle.ap.sysid, ("127.0.0.1", bind), ("127.0.0.1", remote),
-                       vehicle.counters, vehicle.tlog)
+                       vehicle.counters, vehicle.tlog, link_id=len(vehicle.links))
         vehicle.links.append(link)
         stagger = vehicle.ap.index if self.cfg.clock == "realtime" else 0
         vehicle.scheds.append(StreamScheduler(rates, stagger))
@@ -152,7 +162,7 @@ class FleetServer:
         if self.control:
             lines.append(f"control 127.0.0.1:{self.control.port}")
         lines.append(f"ready count={len(self.vehicles)} autopilot={self.profile.name} clock={self.cfg.clock} "
-                     f"physics_hz={self.cfg.physics_hz:g}")
+                     f"physics_hz={self.cfg.physics_hz:g}" + (" signing=on" if self.cfg.signing_key_file else ""))
         return lines
 
     # ------------------------------------------------------------------ physics + telemetry
@@ -199,6 +209,9 @@ class FleetServer:
             if msg.get_srcSystem() == v.ap.sysid and msg.get_srcComponent() == 1:
                 v.counters["rx_own_id"] += 1
                 continue
+            if msg.get_type() == "SETUP_SIGNING":
+                self._setup_signing(v, msg)
+                continue
             try:
                 actions = v.ap.handle(msg, self.t_us)
             except Exception:  # noqa: BLE001 - one bad message must not stop N vehicles
@@ -209,6 +222,17 @@ class FleetServer:
                 self._apply(v, k, act)
             if v.ap.outbox or v.ap.changed:
                 self._flush_autopilot(v)
+
+    def _setup_signing(self, v: Vehicle, msg: Any) -> None:
+        """PX4's rules (signing.VehicleSigning); applied to every link of the vehicle, never forwarded."""
+        if msg.target_system not in (0, v.ap.sysid) or msg.target_component not in (0, 1):
+            v.counters["wrong_target"] += 1
+            return
+        def notify(text: str) -> None:
+            for link in v.links:
+                link.send(statustext(text))
+
+        v.signing.setup_signing(msg, v.ap.armed, v.counters, notify)
 
     def _apply(self, v: Vehicle, k: int, act: Any) -> None:
         link, sched = v.links[k], v.scheds[k]
@@ -311,9 +335,13 @@ class FleetServer:
             self.truth.close()
         if self.control:
             self.control.close()
-        bad = {k: n for k, n in self.counters().items() if n and k not in ("rx_datagrams", "rx_messages")}
-        log.info("sim-vehicles stopped at t=%.3f s; ticks=%d late=%d; input counters %s", self.t_us / 1e6,
-                 self.stats["ticks"], self.stats["late_ticks"], bad)
+        bad = {k: n for k, n in self.counters().items()
+               if n and k not in ("rx_datagrams", "rx_messages", "rx_signed_ok")}
+        signing = ""
+        if any(v.signing.enabled or rejects(v.counters) for v in self.vehicles):
+            signing = "; signing rejects per sysid " + str({v.ap.sysid: rejects(v.counters) for v in self.vehicles})
+        log.info("sim-vehicles stopped at t=%.3f s; ticks=%d late=%d; input counters %s%s", self.t_us / 1e6,
+                 self.stats["ticks"], self.stats["late_ticks"], bad, signing)
 
     def counters(self) -> Counter[str]:
         total: Counter[str] = Counter()
@@ -335,6 +363,7 @@ class FleetServer:
                 "t_us": self.t_us, "n": p[0], "e": p[1], "d": p[2], "vn": u[0], "ve": u[1], "vd": u[2],
                 "armed": v.ap.armed, "mode": self.profile.mode_name(v.ap.mode), "custom_mode": v.ap.mode,
                 "setpoints": v.ap.setpoint_count, "counters": dict(v.counters + v.ap.counters),
+                "signing": {"enabled": v.signing.enabled, "rejected": rejects(v.counters)},
             }
         return {"ok": True, "time_us": self.t_us, "vehicles": vehicles, "counters": dict(self.counters()),
                 "stats": dict(self.stats)}

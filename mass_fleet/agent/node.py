@@ -89,6 +89,9 @@ class AgentConfig:
     """Where the vehicle's LOCAL_NED origin sits in the fleet frame (its spawn point)."""
     neighbour_timeout_s: float = 2.0
     ready_timeout_s: float = 120.0
+    signing_key: bytes | None = None
+    """MAVLink 2 signing key for the vehicle link (None: unsigned, as MAVSDK)."""
+    signing_timestamp: int = 0
 
 
 class AgentNode:
@@ -112,7 +115,8 @@ class AgentNode:
         # for on the bus's condition, so they need not wake it
         self.bus = bus.agent_endpoint(fleet, self.i, self.slots, leader_id=leader, on_update=self.wakeup.poke,
                                       hook_on_states=False)
-        self.client = VehicleClient(config.vehicle_url)
+        self.client = VehicleClient(config.vehicle_url, signing_key=config.signing_key,
+                                    signing_timestamp=config.signing_timestamp)
         if config.clock == "lockstep":
             self.client.setpoint_stamp_ms = lambda: 0
         self.selector = selectors.DefaultSelector()
@@ -404,6 +408,9 @@ class AgentNode:
                      {k: round(1e3 * v / max(self.ticks, 1), 3) for k, v in self.timing.items()})
             self.bring_down()
             log.info("agent %d: bus counters %s", self.i, dict(self.bus.counters))
+            if self.client.signing is not None:
+                log.info("agent %d: MAVLink signing: %d telemetry frames dropped for their signature",
+                         self.i, self.client.signing.rejected)
         except (MavlinkError, AgentError) as exc:
             text = f"vehicle lost: {exc}" if isinstance(exc, VehicleLost) else str(exc)
             self._set_phase(AgentPhase.FAILED, text)

@@ -14,6 +14,14 @@ supervisor's own session in router mode) listens on ``tcp/127.0.0.1:<port>``; ev
 world and the supervisor open ``ZenohEndpoint(mode="client", connect=(that,))``. Measured with
 zenoh 1.10: peers connected only to a router with gossip off do **not** exchange data, and peers
 connected only to one peer hub do not either; clients connected to a router or to a peer do.
+
+Access control (zenoh 1.10, tested in tests/security/test_zenoh_auth.py): a router given a
+:class:`RouterAccess` accepts only sessions that authenticate with a user/password from its
+dictionary file (``transport/auth/usrpwd``); anything else cannot even open a session. With
+``writers`` it also enables ``access_control`` keyed on those user names: everyone may
+subscribe under ``readable``, each user may put (and declare liveliness tokens) only on its own
+key expressions, everything else is denied. The router's own in-process session is not subject
+to it.
 """
 
 from __future__ import annotations
@@ -22,8 +30,10 @@ import json
 import re
 import socket
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Literal
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
 
 import zenoh
 
@@ -33,6 +43,74 @@ Mode = Literal["client", "peer", "router"]
 
 _ENDPOINT_RE = re.compile(r"(tcp|udp)/(?P<host>\[[0-9a-fA-F:]+\]|[A-Za-z0-9.\-]+):(?P<port>[0-9]{1,5})")
 _LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "[::1]"})
+_USER_RE = re.compile(r"[A-Za-z0-9_.-]+")
+_PASSWORD_RE = re.compile(r"[!-~]+")
+"""Printable ASCII without spaces: it goes in a ``user:password`` line of the router's dictionary."""
+_ACL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "declare_queryable", "reply",
+                 "liveliness_token", "declare_liveliness_subscriber", "liveliness_query")
+
+
+@dataclass(frozen=True, slots=True)
+class ZenohAuth:
+    """A session's user/password (zenoh ``transport/auth/usrpwd``); the password is never printed."""
+
+    user: str
+    password: str = field(repr=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.user, str) or _USER_RE.fullmatch(self.user) is None:
+            raise EndpointError(f"zenoh user name {self.user!r} must match [A-Za-z0-9_.-]+")
+        if not isinstance(self.password, str) or _PASSWORD_RE.fullmatch(self.password) is None:
+            raise EndpointError(f"zenoh password of {self.user!r} must be non-empty printable ASCII without spaces")
+
+
+@dataclass(frozen=True, slots=True)
+class RouterAccess:
+    """Who may use a router: the dictionary of users, and optionally what each may publish."""
+
+    dictionary_file: str
+    """``user:password`` per line; only these users can open a session."""
+    writers: tuple[tuple[str, tuple[str, ...]], ...] | None = None
+    """(user, key expressions it may put on / declare tokens on); None = no access control."""
+    readable: tuple[str, ...] = ("mass/**",)
+    """What every listed user may subscribe to (and receive)."""
+
+    def __post_init__(self) -> None:
+        if not Path(self.dictionary_file).is_file():
+            raise EndpointError(f"zenoh router dictionary file {self.dictionary_file} does not exist")
+        object.__setattr__(self, "dictionary_file", str(self.dictionary_file))
+        if self.writers is not None:
+            writers = tuple((user, tuple(keys)) for user, keys in self.writers)
+            for user, _keys in writers:
+                ZenohAuth(user, "x")  # validates the name
+            object.__setattr__(self, "writers", writers)
+
+    @classmethod
+    def of(cls, dictionary_file: str | Path, writers: Mapping[str, tuple[str, ...]] | None = None) -> RouterAccess:
+        return cls(str(dictionary_file), None if writers is None else tuple(writers.items()))
+
+    def access_control(self) -> dict[str, Any] | None:
+        """zenoh's ``access_control`` section: default deny, read for all, write per user."""
+        if self.writers is None:
+            return None
+        users = [user for user, _ in self.writers]
+        rules: list[dict[str, Any]] = [
+            {"id": "subscribe", "permission": "allow", "flows": ["ingress"], "key_exprs": list(self.readable),
+             "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]},
+            {"id": "deliver", "permission": "allow", "flows": ["egress"], "key_exprs": list(self.readable),
+             "messages": list(_ACL_MESSAGES)},
+        ]
+        subjects: list[dict[str, Any]] = [{"id": "fleet", "usernames": users}]
+        policies: list[dict[str, Any]] = [{"rules": ["subscribe", "deliver"], "subjects": ["fleet"]}]
+        for k, (user, keys) in enumerate(self.writers):
+            if not keys:
+                continue
+            rules.append({"id": f"write-{k}", "permission": "allow", "flows": ["ingress"], "key_exprs": list(keys),
+                          "messages": ["put", "delete", "liveliness_token"]})
+            subjects.append({"id": f"user-{k}", "usernames": [user]})
+            policies.append({"rules": [f"write-{k}"], "subjects": [f"user-{k}"]})
+        return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+                "policies": policies}
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,6 +126,8 @@ class ZenohEndpoint:
     """Peers only: let the router's gossip tell this peer other peers to connect to directly."""
     loopback_only: bool = True
     """Reject any endpoint that is not on 127.0.0.1/localhost (our standing rule)."""
+    auth: ZenohAuth | None = None
+    """Authenticate to the router with this user/password (a router with a dictionary needs it)."""
 
     def __post_init__(self) -> None:
         if self.mode not in ("client", "peer", "router"):
@@ -84,17 +164,31 @@ class ZenohEndpoint:
             _set(config, "scouting/gossip/autoconnect", {"router": [], "peer": ["router", "peer"]})
         else:
             _set(config, "scouting/gossip/enabled", False)
+        if self.auth is not None:
+            _set(config, "transport/auth/usrpwd/user", self.auth.user)
+            _set(config, "transport/auth/usrpwd/password", self.auth.password)
         return config
 
 
-def router_config(listen: Sequence[str], *, loopback_only: bool = True) -> zenoh.Config:
-    """Config of a Zenoh router listening on ``listen`` (what ``mass-fleet router`` opens)."""
-    return ZenohEndpoint(mode="router", listen=tuple(listen), loopback_only=loopback_only).to_config()
+def router_config(listen: Sequence[str], *, loopback_only: bool = True,
+                  access: RouterAccess | None = None) -> zenoh.Config:
+    """Config of a Zenoh router listening on ``listen`` (what ``mass-fleet router`` opens).
+
+    With ``access``, only the users in its dictionary can open a session (and, with writers, each
+    may publish only on its own keys).
+    """
+    config = ZenohEndpoint(mode="router", listen=tuple(listen), loopback_only=loopback_only).to_config()
+    if access is not None:
+        _set(config, "transport/auth/usrpwd/dictionary_file", access.dictionary_file)
+        acl = access.access_control()
+        if acl is not None:
+            _set(config, "access_control", acl)
+    return config
 
 
-def client_endpoint(connect: str) -> ZenohEndpoint:
-    """The usual per-process endpoint: a client of the router at ``connect``."""
-    return ZenohEndpoint(mode="client", connect=(connect,))
+def client_endpoint(connect: str, auth: ZenohAuth | None = None) -> ZenohEndpoint:
+    """The usual per-process endpoint: a client of the router at ``connect`` (authenticated with ``auth``)."""
+    return ZenohEndpoint(mode="client", connect=(connect,), auth=auth)
 
 
 def check_endpoint(endpoint: str, *, loopback_only: bool = True) -> str:

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Literal
 
 from mass_fleet.config.models import Scenario
+from mass_fleet.security.keyfile import KEY_FILE_NAME
 
 FleetClock = Literal["realtime", "lockstep"]
 
@@ -38,6 +39,8 @@ class FleetPlan:
     """Vehicle of agent i streams to ``127.0.0.1:(api_base_port + i - 1)``, where agent i listens."""
     out_dir: Path
     python: str = sys.executable
+    secrets_dir: Path | None = None
+    """Fleet secrets (mass-fleet keygen): signed MAVLink and authenticated Zenoh; None = neither."""
 
     def vehicle_url(self, agent_id: int) -> str:
         """The MAVLink URL agent ``agent_id`` (1-based) listens on."""
@@ -78,6 +81,10 @@ def _set_args(overrides: Sequence[str]) -> list[str]:
     return [arg for override in overrides for arg in ("--set", override)]
 
 
+def _secrets_args(plan: FleetPlan) -> list[str]:
+    return ["--secrets", str(plan.secrets_dir)] if plan.secrets_dir else []
+
+
 class FleetCommands:
     """The real children: ``sim_vehicles.cli``, ``mass_fleet.cli world`` and ``mass_fleet.cli agent``.
 
@@ -95,6 +102,7 @@ class FleetCommands:
             *[f"--start={_pair(s)}" for s in plan.spawns_m],
             "--clock", SIM_CLOCK[plan.clock], "--control-port", "0",
             "--tlog", str(plan.tlog_dir), "--truth-log", str(plan.truth_log),
+            *(["--signing-key", str(plan.secrets_dir / KEY_FILE_NAME)] if plan.secrets_dir else []),
         ]
 
     def world(self, plan: FleetPlan, vehicles_control: str) -> list[str]:
@@ -102,7 +110,7 @@ class FleetCommands:
             plan.python, "-m", "mass_fleet.cli", "world", str(plan.scenario_path),
             "--fleet", plan.fleet, "--zenoh", plan.zenoh_endpoint, "--clock", plan.clock,
             "--vehicles-control", vehicles_control, "--out", str(plan.out_dir),
-            *_set_args(plan.overrides),
+            *_set_args(plan.overrides), *_secrets_args(plan),
         ]
 
     def agent(self, plan: FleetPlan, agent_id: int) -> list[str]:
@@ -111,5 +119,5 @@ class FleetCommands:
             "--id", str(agent_id), "--fleet", plan.fleet, "--zenoh", plan.zenoh_endpoint,
             "--vehicle", plan.vehicle_url(agent_id), "--clock", plan.clock,
             f"--spawn={_pair(plan.spawns_m[agent_id - 1])}",
-            *_set_args(plan.overrides),
+            *_set_args(plan.overrides), *_secrets_args(plan),
         ]

@@ -104,28 +104,33 @@ class _Interrupted(Exception):
 
 def run_fleet(scenario_path: str | Path, overrides: Sequence[str], clock: FleetClock, out_dir: str | Path, *,
               options: FleetOptions | None = None, commands: FleetCommands | None = None,
-              console: Console | None = None) -> FleetOutcome:
+              console: Console | None = None, secrets_dir: str | Path | None = None) -> FleetOutcome:
     """Run one fleet to its end in a fresh event loop; see :func:`run_fleet_async`."""
     return asyncio.run(run_fleet_async(scenario_path, overrides, clock, out_dir, options=options,
-                                       commands=commands, console=console))
+                                       commands=commands, console=console, secrets_dir=secrets_dir))
 
 
 async def run_fleet_async(scenario_path: str | Path, overrides: Sequence[str], clock: FleetClock,
                           out_dir: str | Path, *, options: FleetOptions | None = None,
-                          commands: FleetCommands | None = None, console: Console | None = None) -> FleetOutcome:
+                          commands: FleetCommands | None = None, console: Console | None = None,
+                          secrets_dir: str | Path | None = None) -> FleetOutcome:
     """Start, watch and end one fleet; returns its :class:`FleetOutcome` (also in ``out_dir/run.json``).
 
-    Raises :class:`~mass_fleet.errors.ConfigError` for a bad scenario and
-    :class:`~mass_fleet.launch.errors.LaunchError` for an unusable ``out_dir``, both before anything
-    starts; every later failure is reported in the outcome instead.
+    Raises :class:`~mass_fleet.errors.ConfigError` for a bad scenario,
+    :class:`~mass_fleet.security.SecretsError` for unusable ``secrets_dir`` and
+    :class:`~mass_fleet.launch.errors.LaunchError` for an unusable ``out_dir``, all before anything
+    starts; every later failure is reported in the outcome instead. With ``secrets_dir`` the
+    vehicles and companions sign MAVLink and every Zenoh session must authenticate.
     """
     if clock not in ("realtime", "lockstep"):
         raise LaunchError(f"clock {clock!r} must be realtime or lockstep")
     scenario = load_scenario(scenario_path, overrides)
+    secrets = _load_secrets(secrets_dir, scenario.fleet.agent_count)
     out = prepare_out_dir(Path(out_dir))
     run = _FleetRun(Path(scenario_path).absolute(), tuple(overrides), clock, out, scenario.fleet.agent_count,
                     spawn_positions(scenario), scenario.run.duration_s, scenario.name,
                     options or FleetOptions(), commands or FleetCommands(), console or Console())
+    run.secrets = secrets
     return await run.run()
 
 
@@ -163,6 +168,8 @@ class _FleetRun:
         self.bus: Any = None
         self.view: FleetView | None = None
         self.live: Live | None = None
+        self.secrets: Any = None
+        """FleetSecrets, or None for an unsigned, unauthenticated fleet."""
 
     # -- the run ------------------------------------------------------------------------------
     async def run(self) -> FleetOutcome:
@@ -199,7 +206,7 @@ class _FleetRun:
         """The in-process router, and the supervisor's endpoint over that same session."""
         from mass_fleet.comms.zenoh_bus import ZenohBus
 
-        self.endpoint, router = await asyncio.to_thread(_open_router)
+        self.endpoint, router = await asyncio.to_thread(_open_router, 5, self.secrets)
         self.bus = ZenohBus(router)
         self.view = FleetView(self.bus, self.fleet, self.agent_count)
 
@@ -208,7 +215,8 @@ class _FleetRun:
         with reserve_udp_block(self.agent_count) as api_block:
             self.api_base_port = api_block.base
             self.plan = FleetPlan(self.fleet, self.endpoint, self.clock, self.scenario_path, self.overrides,
-                                  self.agent_count, self.spawns, api_block.base, self.out_dir)
+                                  self.agent_count, self.spawns, api_block.base, self.out_dir,
+                                  secrets_dir=self.secrets.directory.absolute() if self.secrets else None)
             self._write_run_json()
             sim = await self._start("sim-vehicles", "sim-vehicles", self.commands.sim_vehicles(self.plan))
             await sim.wait_for_line(READY_RE, self.options.ready_timeout_s)
@@ -367,6 +375,7 @@ class _FleetRun:
             "scenario": str(self.scenario_path), "scenario_name": self.name, "overrides": list(self.overrides),
             "agent_count": self.agent_count, "api_base_port": self.api_base_port,
             "vehicles_control": self.vehicles_control, "supervisor_pid": os.getpid(),
+            "secrets_dir": str(self.secrets.directory) if self.secrets else None,
             "started_at": self.started_at, "ended_at": _now_iso() if self.outcome is not None else None,
             "processes": [record.to_json() for record in self.runner.records],
             "outcome": self.outcome or "running", "failed_process": self.failed_process, "error": self.error,
@@ -387,17 +396,39 @@ def parse_control(sim: Child) -> str:
     raise ChildError(sim.name, "printed ready but no 'control HOST:PORT' line", sim.last_lines())
 
 
-def _open_router(attempts: int = 5) -> tuple[str, Any]:
-    """Open the in-process Zenoh router on a free loopback port (retrying if the port got taken)."""
+def _load_secrets(secrets_dir: str | Path | None, agent_count: int) -> Any:
+    """FleetSecrets with everything a local fleet needs, or None."""
+    if secrets_dir is None:
+        return None
+    from mass_fleet.security import FleetSecrets
+
+    secrets = FleetSecrets.load(secrets_dir)
+    secrets.require_agents(agent_count)
+    secrets.signing_key()
+    secrets.credentials("world")
+    for agent_id in range(1, agent_count + 1):
+        secrets.agent_credentials(agent_id)
+    secrets.router_access()
+    return secrets
+
+
+def _open_router(attempts: int = 5, secrets: Any = None) -> tuple[str, Any]:
+    """Open the in-process Zenoh router on a free loopback port (retrying if the port got taken).
+
+    With fleet secrets, only the fleet's users may connect, each publishing only on its own keys
+    (the supervisor works over this very session, which access control does not restrict; a
+    supervisor on an external router authenticates as ``supervisor``).
+    """
     import zenoh
 
     from mass_fleet.comms.zenoh_config import free_tcp_endpoint, router_config
 
+    access = secrets.router_access() if secrets is not None else None
     last: Exception | None = None
     for _ in range(attempts):
         endpoint = free_tcp_endpoint()
         try:
-            return endpoint, zenoh.open(router_config([endpoint]))
+            return endpoint, zenoh.open(router_config([endpoint], access=access))
         except zenoh.ZError as exc:
             last = exc
     raise LaunchError(f"cannot open the zenoh router on 127.0.0.1: {last}")

@@ -14,6 +14,10 @@
   TCP socket" and spin) closes the link and is LOST at once. A UDP vehicle whose HEARTBEAT comes
   back is CONNECTED again.
 
+Signing: given ``signing_key`` (32 bytes), everything sent is MAVLink 2 signed and telemetry
+without a valid signature is dropped, except HEARTBEAT and RADIO_STATUS (:mod:`.signing`); the
+drops are in ``counters`` (``rx_rejected_unsigned``, ``rx_rejected_bad_signature``).
+
 Identity: MAVLink 2, source_component 191 (MAV_COMP_ID_ONBOARD_COMPUTER, never 1: PX4 ignores
 commands from its own sys/comp pair); source_system is given, or the vehicle's sysid once known.
 """
@@ -39,6 +43,7 @@ from mass_fleet.mavlink.autopilots import AutopilotQuirks, quirks_for  # noqa: E
 from mass_fleet.mavlink.errors import (LinkError, LinkTimeout, MavlinkError, NotConnected,  # noqa: E402
                                        ParamRejected, UnsupportedAutopilot, VehicleLost, VehicleRejected)
 from mass_fleet.mavlink.messages import CommandSpec, MessageSpec  # noqa: E402
+from mass_fleet.mavlink.signing import REJECTED_REASON, CodecSigning  # noqa: E402
 from mass_fleet.mavlink.urls import VehicleUrl, parse_vehicle_url  # noqa: E402
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # mavutil was imported before us without MAVLINK20
@@ -193,6 +198,8 @@ class VehicleClient:
         Accept only this vehicle (None: lock onto the first autopilot HEARTBEAT).
     source_system
         Our sysid (None: the vehicle's sysid once known, the MAVSDK companion convention).
+    signing_key, signing_timestamp
+        MAVLink 2 signing key (32 bytes) and the lowest timestamp to sign with; None = no signing.
     """
 
     def __init__(self, url: str | VehicleUrl, *, clock: Clock = time.monotonic, expected_sysid: int | None = None,
@@ -200,7 +207,8 @@ class VehicleClient:
                  heartbeat_timeout_s: float = 3.0, command_timeout_s: float = 0.5, command_retries: int = 3,
                  companion_heartbeat_hz: float = 1.0, statustext_keep: int = 100,
                  quirks_factory: Callable[[int], AutopilotQuirks] = quirks_for,
-                 connection_factory: Callable[..., Any] = mavutil.mavlink_connection) -> None:
+                 connection_factory: Callable[..., Any] = mavutil.mavlink_connection,
+                 signing_key: bytes | None = None, signing_timestamp: int = 0) -> None:
         if source_component == messages.MAV_COMP_ID_AUTOPILOT1:
             raise ValueError("source_component must not be 1 (the autopilot's own id; PX4 ignores such commands)")
         self.url = url if isinstance(url, VehicleUrl) else parse_vehicle_url(url)
@@ -224,6 +232,9 @@ class VehicleClient:
         self._conn.handle_eof = lambda: self._on_link_dead("EOF on TCP socket")
         self._conn.handle_disconnect = lambda: self._on_link_dead("connection reset by peer")
         self._conn.reconnect = lambda: None
+        self.counters: Counter[str] = Counter()
+        self.signing = None if signing_key is None else \
+            CodecSigning(self._conn.mav, self.counters, signing_key, timestamp=signing_timestamp)
         self._dead: str | None = None
         self._closed = False
         self.state = LinkState.WAITING
@@ -235,7 +246,6 @@ class VehicleClient:
         self.position: LocalPosition | None = None
         self.landed_state: int | None = None
         self.statustexts: deque[StatusText] = deque(maxlen=statustext_keep)
-        self.counters: Counter[str] = Counter()
         self.on_statustext: Callable[[StatusText], None] | None = None
         self._commands: dict[int, PendingCommand] = {}
         self._params: dict[str, PendingParam] = {}
@@ -332,7 +342,8 @@ class VehicleClient:
         now = self.clock()
         for msg in msgs:
             if msg.get_type() == "BAD_DATA":
-                bad += 1
+                if getattr(msg, "reason", "") != REJECTED_REASON:  # signature drops are counted by self.signing
+                    bad += 1
                 continue
             if self._handle(msg, now):
                 handled += 1
@@ -478,6 +489,8 @@ class VehicleClient:
         """Send one built message (dropped silently once the link is dead)."""
         if self._dead or self._closed:
             return
+        if self.signing is not None:
+            self.signing.before_send()
         try:
             self._conn.mav.send(messages.to_message(spec))
         except OSError as err:
