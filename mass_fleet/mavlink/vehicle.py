@@ -33,6 +33,7 @@ import time
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink.mavutil is imported: MAVLink 2 framing
@@ -44,6 +45,7 @@ from mass_fleet.mavlink.errors import (LinkError, LinkTimeout, MavlinkError, Not
                                        ParamRejected, UnsupportedAutopilot, VehicleLost, VehicleRejected)
 from mass_fleet.mavlink.messages import CommandSpec, MessageSpec  # noqa: E402
 from mass_fleet.mavlink.signing import REJECTED_REASON, CodecSigning  # noqa: E402
+from mass_fleet.mavlink.tlog import Tlog  # noqa: E402
 from mass_fleet.mavlink.urls import VehicleUrl, parse_vehicle_url  # noqa: E402
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # mavutil was imported before us without MAVLINK20
@@ -198,6 +200,8 @@ class VehicleClient:
         Accept only this vehicle (None: lock onto the first autopilot HEARTBEAT).
     source_system
         Our sysid (None: the vehicle's sysid once known, the MAVSDK companion convention).
+    tlog
+        Also log every valid frame in and out to this ``.tlog`` file.
     signing_key, signing_timestamp
         MAVLink 2 signing key (32 bytes) and the lowest timestamp to sign with; None = no signing.
     """
@@ -208,7 +212,7 @@ class VehicleClient:
                  companion_heartbeat_hz: float = 1.0, statustext_keep: int = 100,
                  quirks_factory: Callable[[int], AutopilotQuirks] = quirks_for,
                  connection_factory: Callable[..., Any] = mavutil.mavlink_connection,
-                 signing_key: bytes | None = None, signing_timestamp: int = 0) -> None:
+                 tlog: Path | None = None, signing_key: bytes | None = None, signing_timestamp: int = 0) -> None:
         if source_component == messages.MAV_COMP_ID_AUTOPILOT1:
             raise ValueError("source_component must not be 1 (the autopilot's own id; PX4 ignores such commands)")
         self.url = url if isinstance(url, VehicleUrl) else parse_vehicle_url(url)
@@ -251,6 +255,7 @@ class VehicleClient:
         self._params: dict[str, PendingParam] = {}
         self._next_hb_s = -math.inf
         self._t0 = clock()
+        self.tlog = Tlog(tlog) if tlog is not None else None
 
     # ------------------------------------------------------------------ properties
     @property
@@ -345,6 +350,8 @@ class VehicleClient:
                 if getattr(msg, "reason", "") != REJECTED_REASON:  # signature drops are counted by self.signing
                     bad += 1
                 continue
+            if self.tlog is not None:
+                self.tlog.write(msg.get_msgbuf())
             if self._handle(msg, now):
                 handled += 1
         if bad or (datagram and not msgs):
@@ -492,7 +499,10 @@ class VehicleClient:
         if self.signing is not None:
             self.signing.before_send()
         try:
-            self._conn.mav.send(messages.to_message(spec))
+            message = messages.to_message(spec)
+            self._conn.mav.send(message)
+            if self.tlog is not None:
+                self.tlog.write(message.get_msgbuf())
         except OSError as err:
             self._on_link_dead(f"write error: {err}")
             return
@@ -614,6 +624,8 @@ class VehicleClient:
         if self._closed:
             return
         self._closed = True
+        if self.tlog is not None:
+            self.tlog.close()
         if not self._dead:
             try:
                 self._conn.close()
