@@ -80,3 +80,40 @@ def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.bind(("127.0.0.1", 0))
         return int(sock.getsockname()[1])
+
+
+class RouterProcess:
+    """`mass-fleet router --listen EP --secrets DIR` as a process; its stderr is drained by a thread."""
+
+    STARTUP_S = 30.0
+
+    def __init__(self, endpoint: str, secrets_dir: str) -> None:
+        import subprocess
+        import threading
+
+        self.endpoint = endpoint
+        self.lines: list[str] = []
+        self._listening = threading.Event()
+        self.proc = subprocess.Popen([sys.executable, "-m", "mass_fleet", "router", "--listen", endpoint,
+                                      "--secrets", secrets_dir], stderr=subprocess.PIPE, text=True)
+        threading.Thread(target=self._pump, daemon=True).start()
+        if not self._listening.wait(self.STARTUP_S):
+            self.stop()
+            raise AssertionError(f"router never listened: {self.lines}")
+
+    def _pump(self) -> None:
+        assert self.proc.stderr is not None
+        for line in self.proc.stderr:
+            self.lines.append(line.rstrip())
+            if line.startswith("router listening on"):
+                self._listening.set()
+
+    def stop(self) -> None:
+        import subprocess
+
+        self.proc.terminate()
+        try:
+            self.proc.wait(WAIT_S)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(WAIT_S)

@@ -12,10 +12,12 @@ from pymavlink import mavutil
 from rich.console import Console
 
 from helpers import REPO
+from mass_fleet.comms.zenoh_config import free_tcp_endpoint
 from mass_fleet.config import build, load_scenario
 from mass_fleet.launch.supervisor import FleetOptions, run_fleet
 from mass_fleet.security import FleetSecrets
 from mass_fleet.world.result import write_fleet_outputs
+from security_helpers import RouterProcess
 
 pytestmark = pytest.mark.slow
 SCENARIO = REPO / "tests" / "launch" / "two_agents.yaml"
@@ -54,13 +56,31 @@ def test_that_a_signed_authenticated_lockstep_fleet_completes_with_no_signing_re
     log = (out / "logs" / "sim-vehicles.log").read_text()
     assert "signing=on" in log
     assert "signing rejects per sysid {1: 0, 2: 0}" in log
+    frames = {}
     for agent_id in (1, 2):
         agent_log = (out / "logs" / f"agent-{agent_id}.log").read_text()
         assert f"agent {agent_id}: MAVLink signing: 0 telemetry frames dropped" in agent_log
-        signed, unsigned = _companion_frames(out / "tlogs" / f"vehicle_{agent_id}.tlog")
+        frames[agent_id] = signed, unsigned = _companion_frames(out / "tlogs" / f"vehicle_{agent_id}.tlog")
         assert signed > 100 and unsigned == 0
     world = json.loads((out / "world.json").read_text())
-    print(f"signed fleet: {wall_s:.1f} s wall for {world['end_t_s']:.2f} s sim ({world['end_reason']}), "
-          f"{world['ticks']} ticks")
+    print(f"FIGURES signed fleet: {wall_s:.1f} s wall ({world['wall_s']:.1f} s of it the world's run) for "
+          f"{world['end_t_s']:.2f} s sim ({world['end_reason']}), {world['ticks']} ticks; companion frames the "
+          f"vehicles received (signed, unsigned): {frames}")
     processes = json.loads((out / "run.json").read_text())["processes"]
     assert all(("--signing-key" if p["role"] == "sim-vehicles" else "--secrets") in p["argv"] for p in processes)
+
+
+def test_that_a_signed_fleet_runs_through_an_outside_secured_router(tmp_path: Path, fleet_secrets: FleetSecrets) -> None:
+    # given `mass-fleet router --secrets DIR` as its own process
+    router = RouterProcess(free_tcp_endpoint(), str(fleet_secrets.directory))
+    try:
+        # when `mass-fleet up --zenoh-router EP --secrets DIR` runs (the supervisor logs in as supervisor)
+        out = tmp_path / "run"
+        outcome = run_fleet(SCENARIO, [], "lockstep", out,
+                            options=FleetOptions(handle_signals=False, zenoh_router=router.endpoint),
+                            console=Console(file=io.StringIO()), secrets_dir=fleet_secrets.directory)
+        # then it completes: every process authenticated, saw the others and the vehicles rejected nothing
+        assert outcome.outcome == "completed", (outcome.failed_process, outcome.error, outcome.last_lines)
+        assert "signing rejects per sysid {1: 0, 2: 0}" in (out / "logs" / "sim-vehicles.log").read_text()
+    finally:
+        router.stop()
