@@ -151,9 +151,11 @@ def sweep(scenario_file: Path, seeds: int, overrides: tuple[str, ...], out_dir: 
               help="Start a companion that dies in flight again, up to this many times (it re-joins the fleet).")
 @set_option
 @click.option("--echo", is_flag=True, help="Also print every process's log lines, prefixed with its name.")
+@click.option("--secrets", "secrets_dir", type=click.Path(path_type=Path), default=None,
+              help="Fleet secrets (mass-fleet keygen): signed MAVLink, authenticated Zenoh with access control.")
 @_friendly_errors
 def up(scenario_file: Path, clock: str, out_dir: Path | None, vehicles: str, zenoh_router: str | None,
-       restart_agents: int, overrides: tuple[str, ...], echo: bool) -> None:
+       restart_agents: int, overrides: tuple[str, ...], echo: bool, secrets_dir: Path | None) -> None:
     """Bring the whole fleet up on this machine: vehicles, world, one companion per agent."""
     import time
 
@@ -167,7 +169,8 @@ def up(scenario_file: Path, clock: str, out_dir: Path | None, vehicles: str, zen
     out_dir = out_dir or Path("runs") / f"{scenario.name}-{clock}-{time.strftime('%Y%m%d-%H%M%S')}"
     options = FleetOptions(echo=echo, vehicles=vehicles, zenoh_router=zenoh_router,  # type: ignore[arg-type]
                            restart_agents=restart_agents)
-    outcome = run_fleet(scenario_file, overrides, clock, out_dir, options=options)  # type: ignore[arg-type]
+    outcome = run_fleet(scenario_file, overrides, clock, out_dir, options=options,  # type: ignore[arg-type]
+                        secrets_dir=secrets_dir)
     try:
         figures, written = write_fleet_outputs(scenario, out_dir, clock, build.vehicle_origins(scenario),
                                                outcome.result_extra())
@@ -227,6 +230,35 @@ zenoh_option = click.option("--zenoh", "zenoh_endpoint", default="tcp/127.0.0.1:
                                  "address (client mode; multicast scouting is always off).")
 fleet_option = click.option("--fleet", default=None, help="Fleet id in the Zenoh keys mass/<fleet>/... [default: the scenario name].")
 clock_option = click.option("--clock", type=click.Choice(["realtime", "lockstep"]), default="realtime", show_default=True)
+secrets_option = click.option("--secrets", "secrets_dir", type=click.Path(path_type=Path), default=None,
+                              help="Fleet secrets directory (mass-fleet keygen) [default: no signing, no Zenoh auth].")
+
+
+def _load_secrets(secrets_dir: Path | None) -> Any:
+    """FleetSecrets or None; permission warnings go to stderr."""
+    if secrets_dir is None:
+        return None
+    from mass_fleet.security import FleetSecrets
+
+    secrets = FleetSecrets.load(secrets_dir)
+    for warning in secrets.warnings:
+        click.echo(f"mass-fleet: warning: {warning}", err=True)
+    return secrets
+
+
+@main.command()
+@click.argument("directory", type=click.Path(path_type=Path))
+@click.option("--agents", "agent_count", type=click.IntRange(min=1), default=7, show_default=True,
+              help="Make Zenoh credentials for agents 1..N.")
+@click.option("--force", is_flag=True, help="Replace existing secrets (vehicles with the old key are locked out).")
+@_friendly_errors
+def keygen(directory: Path, agent_count: int, force: bool) -> None:
+    """Make a fleet's secrets: MAVLink signing key (PX4 key-file format) and Zenoh users/passwords."""
+    from mass_fleet.security import generate_secrets
+
+    secrets = generate_secrets(directory, agent_count, force=force)
+    click.echo(f"{directory}: MAVLink signing key {secrets.signing_key_file.name} (PX4: copy to "
+               f"/mavlink/mavlink-signing-key.bin on the SD card); Zenoh users {', '.join(secrets.roles)}")
 
 
 @main.command()
@@ -242,10 +274,12 @@ clock_option = click.option("--clock", type=click.Choice(["realtime", "lockstep"
               help="N,E of the vehicle's local origin in the fleet frame [default: fleet.vehicles.origins_m, else the agent's start].")
 @click.option("--tlog", type=click.Path(path_type=Path), default=None, help="Also log the vehicle link to this .tlog file.")
 @set_option
+@secrets_option
 @click.option("--log-level", default="info", show_default=True)
 @_friendly_errors
 def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_endpoint: str, fleet: str | None,
-          clock: str, spawn: str | None, tlog: Path | None, overrides: tuple[str, ...], log_level: str) -> None:
+          clock: str, spawn: str | None, tlog: Path | None, overrides: tuple[str, ...], secrets_dir: Path | None,
+          log_level: str) -> None:
     """One agent's companion process: bring the vehicle up, fly the law with the neighbours, land."""
     from mass_fleet.agent.node import AgentConfig, AgentNode
     from mass_fleet.comms.zenoh_bus import ZenohBus
@@ -261,10 +295,14 @@ def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_end
     origin = build.vehicle_origins(scenario)[agent_id - 1]
     urls = scenario.fleet.vehicles.urls
     default_url = urls[agent_id - 1] if urls else f"udpin://127.0.0.1:{14540 + agent_id - 1}"
+    secrets = _load_secrets(secrets_dir)
+    key = secrets.signing_key() if secrets else None
     config = AgentConfig(agent_id, vehicle_url or default_url, clock,  # type: ignore[arg-type]
                          _spawn(spawn) or (float(origin[0]), float(origin[1])),
-                         start_m=(float(start[0]), float(start[1])), tlog=tlog)
-    with ZenohBus.open(client_endpoint(zenoh_endpoint, loopback_only=False)) as bus:
+                         start_m=(float(start[0]), float(start[1])), tlog=tlog,
+                         signing_key=key.key if key else None, signing_timestamp=key.timestamp if key else 0)
+    auth = secrets.agent_credentials(agent_id) if secrets else None
+    with ZenohBus.open(client_endpoint(zenoh_endpoint, auth, loopback_only=False)) as bus:
         node = AgentNode(scenario, config, bus, fleet or scenario.name)
         try:
             node.run()
@@ -282,10 +320,11 @@ def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_end
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("."), show_default=True,
               help="Where world.json goes.")
 @set_option
+@secrets_option
 @click.option("--log-level", default="info", show_default=True)
 @_friendly_errors
 def world(scenario_file: Path, zenoh_endpoint: str, fleet: str | None, clock: str, vehicles_control: str | None,
-          out_dir: Path, overrides: tuple[str, ...], log_level: str) -> None:
+          out_dir: Path, overrides: tuple[str, ...], secrets_dir: Path | None, log_level: str) -> None:
     """The world: ground truth, the sim clock (lockstep conductor), release and end of the run."""
     import signal
 
@@ -298,6 +337,8 @@ def world(scenario_file: Path, zenoh_endpoint: str, fleet: str | None, clock: st
     _logging(log_level)
     scenario = load_scenario(scenario_file, overrides)
     control = VehicleControl(vehicles_control) if vehicles_control else None
+    secrets = _load_secrets(secrets_dir)
+    auth = secrets.credentials("world") if secrets else None
 
     def stop(signum: int, _frame: object) -> None:
         raise WorldStopped(signal.Signals(signum).name)
@@ -305,7 +346,7 @@ def world(scenario_file: Path, zenoh_endpoint: str, fleet: str | None, clock: st
     signal.signal(signal.SIGTERM, stop)  # the supervisor stops us so: still write world.json
     signal.signal(signal.SIGINT, stop)
     try:
-        with ZenohBus.open(client_endpoint(zenoh_endpoint, loopback_only=False)) as bus:
+        with ZenohBus.open(client_endpoint(zenoh_endpoint, auth, loopback_only=False)) as bus:
             record = run_world(scenario, bus, fleet or scenario.name, clock, control, out_dir)  # type: ignore[arg-type]
     except WorldStopped as exc:
         click.echo(f"world: stopped by {exc}; world.json written", err=True)
@@ -347,9 +388,10 @@ def sitl(autopilot: str, scenario_file: Path, overrides: tuple[str, ...]) -> Non
               callback=_typed_endpoints,
               help="Endpoint(s) to listen on, tcp/ADDRESS:PORT (repeatable); for agents on other machines "
                    "give this machine's address on their network (never 0.0.0.0).")
+@secrets_option
 @click.option("--log-level", default="info", show_default=True)
 @_friendly_errors
-def router(listen: tuple[str, ...], log_level: str) -> None:
+def router(listen: tuple[str, ...], secrets_dir: Path | None, log_level: str) -> None:
     """A Zenoh router for a fleet (multicast scouting off; agents connect to it as clients)."""
     import signal
     import threading
@@ -362,11 +404,14 @@ def router(listen: tuple[str, ...], log_level: str) -> None:
     _logging(log_level)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    secrets = _load_secrets(secrets_dir)
+    access = secrets.router_access() if secrets else None
     try:
-        session = zenoh.open(router_config(list(listen), loopback_only=False))
+        session = zenoh.open(router_config(list(listen), loopback_only=False, access=access))
     except zenoh.ZError as exc:  # e.g. an address this machine does not have, or a port in use
         raise BusConnectError(f"cannot open the zenoh router on {', '.join(listen)}: {exc}") from None
-    click.echo(f"router listening on {', '.join(listen)}", err=True)
+    click.echo(f"router listening on {', '.join(listen)}" + (" (users and access control from "
+               f"{secrets_dir})" if secrets else ""), err=True)
     try:
         while not stop.wait(0.5):
             pass

@@ -94,6 +94,9 @@ class AgentConfig:
     """Fleet-frame release point (None: the spawn, where the built-in stubs put each vehicle)."""
     tlog: Path | None = None
     """Keep a .tlog of the vehicle link here (external vehicles; the stubs keep their own)."""
+    signing_key: bytes | None = None
+    """MAVLink 2 signing key for the vehicle link (None: unsigned, as MAVSDK)."""
+    signing_timestamp: int = 0
 
 
 class AgentNode:
@@ -117,7 +120,8 @@ class AgentNode:
         # for on the bus's condition, so they need not wake it
         self.bus = bus.agent_endpoint(fleet, self.i, self.slots, leader_id=leader, on_update=self.wakeup.poke,
                                       hook_on_states=False)
-        self.client = VehicleClient(config.vehicle_url, tlog=config.tlog)
+        self.client = VehicleClient(config.vehicle_url, tlog=config.tlog, signing_key=config.signing_key,
+                                    signing_timestamp=config.signing_timestamp)
         if config.clock == "lockstep":
             self.client.setpoint_stamp_ms = lambda: 0
         self.selector = selectors.DefaultSelector()
@@ -182,6 +186,8 @@ class AgentNode:
         Realtime: at 20 Hz on the wall clock. Lockstep: once per vehicle step (each brings new
         telemetry), on the vehicle's clock, so the setpoint stream keeps pace with the simulated
         autopilot however fast the conductor runs it (its COM_OF_LOSS_T is in vehicle time too).
+        Not before the vehicle's time is known: a phase entered at "time 0" while the world had
+        already stepped the vehicles for seconds would time out at the next stamp.
         """
         deadline = time.monotonic() + timeout_s
         next_step = time.monotonic()
@@ -191,8 +197,8 @@ class AgentNode:
             if self.cfg.clock == "lockstep":
                 p = self.client.position
                 stamp = None if p is None else p.time_boot_ms
-                if stamp != last_ms:
-                    machine.step(0.0 if stamp is None else stamp / 1000.0)
+                if stamp is not None and stamp != last_ms:
+                    machine.step(stamp / 1000.0)
                     last_ms = stamp
                 self._select(0.05)
                 self.client.poll()
@@ -216,6 +222,8 @@ class AgentNode:
         self.machine = BringUp(self.client, Target(self.altitude, north, east), config, self._on_status,
                                join_in_flight=self._fleet_in_flight)
         self._set_phase(AgentPhase.CONNECT)
+        if self.cfg.clock == "lockstep":
+            self.client.discard_pending()  # telemetry queued during warm-up carries an old vehicle time
         self._run_machine(self.machine, lambda: self.machine.ready, self.cfg.ready_timeout_s)
         self._set_phase(AgentPhase.READY)
 
@@ -416,6 +424,9 @@ class AgentNode:
                      {k: round(1e3 * v / max(self.ticks, 1), 3) for k, v in self.timing.items()})
             self.bring_down()
             log.info("agent %d: bus counters %s", self.i, dict(self.bus.counters))
+            if self.client.signing is not None:
+                log.info("agent %d: MAVLink signing: %d telemetry frames dropped for their signature",
+                         self.i, self.client.signing.rejected)
         except (MavlinkError, AgentError) as exc:
             text = f"vehicle lost: {exc}" if isinstance(exc, VehicleLost) else str(exc)
             self._set_phase(AgentPhase.FAILED, text)

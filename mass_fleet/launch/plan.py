@@ -15,6 +15,7 @@ from typing import Literal
 
 from mass_fleet.config import build
 from mass_fleet.config.models import Scenario
+from mass_fleet.security.keyfile import KEY_FILE_NAME
 
 FleetClock = Literal["realtime", "lockstep"]
 VehicleSource = Literal["stubs", "external"]
@@ -46,6 +47,8 @@ class FleetPlan:
     """``vehicles="external"``: agent i's vehicle is ``external_urls[i-1]`` (``fleet.vehicles.urls``)."""
     stub_autopilot: str = "px4"
     """Profile of the built-in stubs (``fleet.vehicles.autopilot``)."""
+    secrets_dir: Path | None = None
+    """Fleet secrets (mass-fleet keygen): signed MAVLink and authenticated Zenoh; None = neither."""
 
     def vehicle_url(self, agent_id: int) -> str:
         """The MAVLink URL agent ``agent_id`` (1-based) connects to."""
@@ -92,6 +95,10 @@ def _set_args(overrides: Sequence[str]) -> list[str]:
     return [arg for override in overrides for arg in ("--set", override)]
 
 
+def _secrets_args(plan: FleetPlan) -> list[str]:
+    return ["--secrets", str(plan.secrets_dir)] if plan.secrets_dir else []
+
+
 class FleetCommands:
     """The real children: ``sim_vehicles.cli``, ``mass_fleet.cli world`` and ``mass_fleet.cli agent``.
 
@@ -109,6 +116,7 @@ class FleetCommands:
             *[f"--start={_pair(s)}" for s in plan.spawns_m],
             "--clock", SIM_CLOCK[plan.clock], "--control-port", "0",
             "--tlog", str(plan.tlog_dir), "--truth-log", str(plan.truth_log),
+            *(["--signing-key", str(plan.secrets_dir / KEY_FILE_NAME)] if plan.secrets_dir else []),
         ]
 
     def world(self, plan: FleetPlan, vehicles_control: str | None) -> list[str]:
@@ -117,7 +125,7 @@ class FleetCommands:
             plan.python, "-m", "mass_fleet.cli", "world", str(plan.scenario_path),
             "--fleet", plan.fleet, "--zenoh", plan.zenoh_endpoint, "--clock", plan.clock,
             *control, "--out", str(plan.out_dir),
-            *_set_args(plan.overrides),
+            *_set_args(plan.overrides), *_secrets_args(plan),
         ]
 
     def agent(self, plan: FleetPlan, agent_id: int) -> list[str]:
@@ -127,5 +135,5 @@ class FleetCommands:
             "--vehicle", plan.vehicle_url(agent_id), "--clock", plan.clock,
             f"--spawn={_pair(plan.spawns_m[agent_id - 1])}",
             *(["--tlog", str(plan.agent_tlog(agent_id))] if plan.vehicles == "external" else []),
-            *_set_args(plan.overrides),
+            *_set_args(plan.overrides), *_secrets_args(plan),
         ]

@@ -136,20 +136,23 @@ class _Interrupted(Exception):
 
 def run_fleet(scenario_path: str | Path, overrides: Sequence[str], clock: FleetClock, out_dir: str | Path, *,
               options: FleetOptions | None = None, commands: FleetCommands | None = None,
-              console: Console | None = None) -> FleetOutcome:
+              console: Console | None = None, secrets_dir: str | Path | None = None) -> FleetOutcome:
     """Run one fleet to its end in a fresh event loop; see :func:`run_fleet_async`."""
     return asyncio.run(run_fleet_async(scenario_path, overrides, clock, out_dir, options=options,
-                                       commands=commands, console=console))
+                                       commands=commands, console=console, secrets_dir=secrets_dir))
 
 
 async def run_fleet_async(scenario_path: str | Path, overrides: Sequence[str], clock: FleetClock,
                           out_dir: str | Path, *, options: FleetOptions | None = None,
-                          commands: FleetCommands | None = None, console: Console | None = None) -> FleetOutcome:
+                          commands: FleetCommands | None = None, console: Console | None = None,
+                          secrets_dir: str | Path | None = None) -> FleetOutcome:
     """Start, watch and end one fleet; returns its :class:`FleetOutcome` (also in ``out_dir/run.json``).
 
-    Raises :class:`~mass_fleet.errors.ConfigError` for a bad scenario and
-    :class:`~mass_fleet.launch.errors.LaunchError` for an unusable ``out_dir``, both before anything
-    starts; every later failure is reported in the outcome instead.
+    Raises :class:`~mass_fleet.errors.ConfigError` for a bad scenario,
+    :class:`~mass_fleet.security.SecretsError` for unusable ``secrets_dir`` and
+    :class:`~mass_fleet.launch.errors.LaunchError` for an unusable ``out_dir``, all before anything
+    starts; every later failure is reported in the outcome instead. With ``secrets_dir`` the
+    vehicles and companions sign MAVLink and every Zenoh session must authenticate.
     """
     if clock not in ("realtime", "lockstep"):
         raise LaunchError(f"clock {clock!r} must be realtime or lockstep")
@@ -160,12 +163,14 @@ async def run_fleet_async(scenario_path: str | Path, overrides: Sequence[str], c
             raise LaunchError("external vehicles keep their own clock: use --clock realtime with --vehicles external")
         if scenario.fleet.vehicles.urls is None:
             raise LaunchError(f"{scenario_path}: --vehicles external needs fleet.vehicles.urls, one MAVLink URL per agent")
+    secrets = _load_secrets(secrets_dir, scenario.fleet.agent_count, own_router=options.zenoh_router is None)
     out = prepare_out_dir(Path(out_dir))
     run = _FleetRun(Path(scenario_path).absolute(), tuple(overrides), clock, out, scenario.fleet.agent_count,
                     spawn_positions(scenario), scenario.run.duration_s, scenario.name,
                     options, commands or FleetCommands(), console or Console())
     run.external_urls = tuple(scenario.fleet.vehicles.urls or ())
     run.stub_autopilot = scenario.fleet.vehicles.autopilot
+    run.secrets = secrets
     return await run.run()
 
 
@@ -211,6 +216,8 @@ class _FleetRun:
         self._pending_restarts: list[asyncio.Future[Any]] = []
         self._reports: dict[int, str] = {}
         self.live: Live | None = None
+        self.secrets: Any = None
+        """FleetSecrets, or None for an unsigned, unauthenticated fleet."""
 
     # -- the run ------------------------------------------------------------------------------
     async def run(self) -> FleetOutcome:
@@ -249,9 +256,10 @@ class _FleetRun:
 
         if self.options.zenoh_router is not None:
             self.endpoint = self.options.zenoh_router
-            session = await asyncio.to_thread(_open_client, self.endpoint)
+            auth = self.secrets.credentials("supervisor") if self.secrets else None
+            session = await asyncio.to_thread(_open_client, self.endpoint, auth)
         else:
-            self.endpoint, session = await asyncio.to_thread(_open_router)
+            self.endpoint, session = await asyncio.to_thread(_open_router, 5, self.secrets)
         self.bus = ZenohBus(session)
         self.view = FleetView(self.bus, self.fleet, self.agent_count)
 
@@ -262,7 +270,8 @@ class _FleetRun:
             self.plan = FleetPlan(self.fleet, self.endpoint, self.clock, self.scenario_path, self.overrides,
                                   self.agent_count, self.spawns, api_block.base, self.out_dir,
                                   vehicles=self.options.vehicles, external_urls=self.external_urls,
-                                  stub_autopilot=self.stub_autopilot)
+                                  stub_autopilot=self.stub_autopilot,
+                                  secrets_dir=self.secrets.directory.absolute() if self.secrets else None)
             self._write_run_json()
             if self.options.vehicles == "stubs":
                 sim = await self._start("sim-vehicles", "sim-vehicles", self.commands.sim_vehicles(self.plan))
@@ -486,6 +495,7 @@ class _FleetRun:
             "scenario": str(self.scenario_path), "scenario_name": self.name, "overrides": list(self.overrides),
             "agent_count": self.agent_count, "api_base_port": self.api_base_port,
             "vehicles_control": self.vehicles_control, "supervisor_pid": os.getpid(),
+            "secrets_dir": str(self.secrets.directory) if self.secrets else None,
             "started_at": self.started_at, "ended_at": _now_iso() if self.outcome is not None else None,
             "processes": [record.to_json() for record in self.runner.records],
             "outcome": self.outcome or "running", "failed_process": self.failed_process, "error": self.error,
@@ -508,30 +518,58 @@ def parse_control(sim: Child) -> str:
     raise ChildError(sim.name, "printed ready but no 'control HOST:PORT' line", sim.last_lines())
 
 
-def _open_router(attempts: int = 5) -> tuple[str, Any]:
-    """Open the in-process Zenoh router on a free loopback port (retrying if the port got taken)."""
+def _load_secrets(secrets_dir: str | Path | None, agent_count: int, *, own_router: bool = True) -> Any:
+    """FleetSecrets with everything this fleet's processes need (checked now), or None.
+
+    Our own router needs the dictionary; on an outside router the supervisor logs in as ``supervisor``.
+    """
+    if secrets_dir is None:
+        return None
+    from mass_fleet.security import FleetSecrets
+
+    secrets = FleetSecrets.load(secrets_dir)
+    secrets.require_agents(agent_count)
+    secrets.signing_key()
+    secrets.credentials("world")
+    for agent_id in range(1, agent_count + 1):
+        secrets.agent_credentials(agent_id)
+    if own_router:
+        secrets.router_access()
+    else:
+        secrets.credentials("supervisor")
+    return secrets
+
+
+def _open_router(attempts: int = 5, secrets: Any = None) -> tuple[str, Any]:
+    """Open the in-process Zenoh router on a free loopback port (retrying if the port got taken).
+
+    With fleet secrets, only the fleet's users may connect, each publishing only on its own keys
+    (the supervisor works over this very session, which access control does not restrict; a
+    supervisor on an external router authenticates as ``supervisor``).
+    """
     import zenoh
 
     from mass_fleet.comms.zenoh_config import free_tcp_endpoint, router_config
 
+    access = secrets.router_access() if secrets is not None else None
     last: Exception | None = None
     for _ in range(attempts):
         endpoint = free_tcp_endpoint()
         try:
-            return endpoint, zenoh.open(router_config([endpoint]))
+            return endpoint, zenoh.open(router_config([endpoint], access=access))
         except zenoh.ZError as exc:
             last = exc
     raise LaunchError(f"cannot open the zenoh router on 127.0.0.1: {last}")
 
 
-def _open_client(endpoint: str) -> Any:
-    """A client session of an outside router (``mass-fleet router``)."""
+def _open_client(endpoint: str, auth: Any = None) -> Any:
+    """A client session of an outside router (``mass-fleet router``), authenticated with ``auth`` if given."""
     import zenoh
 
     from mass_fleet.comms.zenoh_config import client_endpoint
 
     try:
-        return zenoh.open(client_endpoint(endpoint, loopback_only=False).to_config())
+        return zenoh.open(client_endpoint(endpoint, auth, loopback_only=False).to_config())
     except zenoh.ZError as exc:
         raise LaunchError(f"cannot reach the zenoh router at {endpoint}: {exc}") from None
 

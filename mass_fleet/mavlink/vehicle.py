@@ -14,6 +14,10 @@
   TCP socket" and spin) closes the link and is LOST at once. A UDP vehicle whose HEARTBEAT comes
   back is CONNECTED again.
 
+Signing: given ``signing_key`` (32 bytes), everything sent is MAVLink 2 signed and telemetry
+without a valid signature is dropped, except HEARTBEAT and RADIO_STATUS (:mod:`.signing`); the
+drops are in ``counters`` (``rx_rejected_unsigned``, ``rx_rejected_bad_signature``).
+
 Identity: MAVLink 2, source_component 191 (MAV_COMP_ID_ONBOARD_COMPUTER, never 1: PX4 ignores
 commands from its own sys/comp pair); source_system is given, or the vehicle's sysid once known.
 """
@@ -40,6 +44,7 @@ from mass_fleet.mavlink.autopilots import AutopilotQuirks, quirks_for  # noqa: E
 from mass_fleet.mavlink.errors import (LinkError, LinkTimeout, MavlinkError, NotConnected,  # noqa: E402
                                        ParamRejected, UnsupportedAutopilot, VehicleLost, VehicleRejected)
 from mass_fleet.mavlink.messages import CommandSpec, MessageSpec  # noqa: E402
+from mass_fleet.mavlink.signing import REJECTED_REASON, CodecSigning  # noqa: E402
 from mass_fleet.mavlink.tlog import Tlog  # noqa: E402
 from mass_fleet.mavlink.urls import VehicleUrl, parse_vehicle_url  # noqa: E402
 
@@ -197,6 +202,8 @@ class VehicleClient:
         Our sysid (None: the vehicle's sysid once known, the MAVSDK companion convention).
     tlog
         Also log every valid frame in and out to this ``.tlog`` file.
+    signing_key, signing_timestamp
+        MAVLink 2 signing key (32 bytes) and the lowest timestamp to sign with; None = no signing.
     """
 
     def __init__(self, url: str | VehicleUrl, *, clock: Clock = time.monotonic, expected_sysid: int | None = None,
@@ -205,7 +212,7 @@ class VehicleClient:
                  companion_heartbeat_hz: float = 1.0, statustext_keep: int = 100,
                  quirks_factory: Callable[[int], AutopilotQuirks] = quirks_for,
                  connection_factory: Callable[..., Any] = mavutil.mavlink_connection,
-                 tlog: Path | None = None) -> None:
+                 tlog: Path | None = None, signing_key: bytes | None = None, signing_timestamp: int = 0) -> None:
         if source_component == messages.MAV_COMP_ID_AUTOPILOT1:
             raise ValueError("source_component must not be 1 (the autopilot's own id; PX4 ignores such commands)")
         self.url = url if isinstance(url, VehicleUrl) else parse_vehicle_url(url)
@@ -229,6 +236,9 @@ class VehicleClient:
         self._conn.handle_eof = lambda: self._on_link_dead("EOF on TCP socket")
         self._conn.handle_disconnect = lambda: self._on_link_dead("connection reset by peer")
         self._conn.reconnect = lambda: None
+        self.counters: Counter[str] = Counter()
+        self.signing = None if signing_key is None else \
+            CodecSigning(self._conn.mav, self.counters, signing_key, timestamp=signing_timestamp)
         self._dead: str | None = None
         self._closed = False
         self.state = LinkState.WAITING
@@ -242,7 +252,6 @@ class VehicleClient:
         self.prearm_ok: bool | None = None
         """SYS_STATUS: the autopilot's pre-arm checks pass (True also if it does not report them); None: no SYS_STATUS yet."""
         self.statustexts: deque[StatusText] = deque(maxlen=statustext_keep)
-        self.counters: Counter[str] = Counter()
         self.on_statustext: Callable[[StatusText], None] | None = None
         self._commands: dict[int, PendingCommand] = {}
         self._params: dict[str, PendingParam] = {}
@@ -306,6 +315,22 @@ class VehicleClient:
         self._service(self.clock())
         return handled
 
+    def discard_pending(self) -> int:
+        """Drop, unparsed, the datagrams already queued on a UDP link (stale after a long pause); returns how many."""
+        if self.url.scheme not in ("udpin", "udpout") or self.fileno() < 0:
+            return 0
+        dropped = 0
+        for _ in range(MAX_READS_PER_POLL):
+            try:
+                data = self._conn.recv(65536)
+            except OSError:
+                break
+            if not data:
+                break
+            dropped += 1
+        self.counters["rx_discarded"] += dropped
+        return dropped
+
     def _parse(self, data: bytes, datagram: bool) -> int:
         codec = self._conn.mav
         try:
@@ -324,7 +349,8 @@ class VehicleClient:
         now = self.clock()
         for msg in msgs:
             if msg.get_type() == "BAD_DATA":
-                bad += 1
+                if getattr(msg, "reason", "") != REJECTED_REASON:  # signature drops are counted by self.signing
+                    bad += 1
                 continue
             if self.tlog is not None:
                 self.tlog.write(msg.get_msgbuf())
@@ -476,6 +502,8 @@ class VehicleClient:
         """Send one built message (dropped silently once the link is dead)."""
         if self._dead or self._closed:
             return
+        if self.signing is not None:
+            self.signing.before_send()
         try:
             message = messages.to_message(spec)
             self._conn.mav.send(message)

@@ -6,7 +6,6 @@ the stub's sim time (`--clock external`), as a conductor would. Waits are deadli
 
 from __future__ import annotations
 
-import math
 import select
 import time
 

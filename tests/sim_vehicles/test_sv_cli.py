@@ -61,7 +61,7 @@ def test_that_mavproxy_attaches_to_vehicle_5_of_7_and_fetches_the_parameter_list
         rc = stub.stop()
     assert rc == 0
     assert len([x for x in stub.lines if x.startswith("vehicle ")]) == 7
-    assert f"vehicle 5 sysid=6 api=127.0.0.1:" in next(x for x in stub.lines if x.startswith("vehicle 5 "))
+    assert "vehicle 5 sysid=6 api=127.0.0.1:" in next(x for x in stub.lines if x.startswith("vehicle 5 "))
     assert any("Detected vehicle 6:1" in x for x in lines), lines
     received = next(x for x in lines if x.startswith("Received "))
     assert received.split()[1] == "27"  # the whole PX4 table (params.px4_specs)
