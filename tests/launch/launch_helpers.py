@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+from pathlib import Path
 
 PAUSE = "import signal\nwhile True: signal.pause()\n"
 
@@ -21,8 +22,17 @@ def ready_then_hang(ready: str = "ready fake") -> list[str]:
     return script(f"print('booting')\nprint({ready!r})\n" + PAUSE)
 
 
-def ignores_sigterm(ready: str = "ready stubborn") -> list[str]:
-    return script(f"import signal\nsignal.signal(signal.SIGTERM, signal.SIG_IGN)\nprint({ready!r})\n" + PAUSE)
+def ignores_sigterm(ready: str = "ready stubborn", fifo: Path | None = None) -> list[str]:
+    """Ignores SIGTERM; then prints ``ready`` and, if given, opens ``fifo`` for writing (which
+    releases a child blocked in :func:`after_fifo`)."""
+    meet = f"open({str(fifo)!r}, 'w').close()\n" if fifo is not None else ""
+    return script(f"import signal\nsignal.signal(signal.SIGTERM, signal.SIG_IGN)\n{meet}print({ready!r}, flush=True)\n" + PAUSE)
+
+
+def after_fifo(fifo: Path, body: str) -> list[str]:
+    """Runs ``body`` once another child opens ``fifo`` (a named pipe the test made): opening it for
+    reading blocks until a writer opens it, so this child acts only after the other is set up."""
+    return script(f"import sys\nopen({str(fifo)!r}).close()\n" + body)
 
 
 def never_ready() -> list[str]:

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 from launch_helpers import (
     FakeCommands,
+    after_fifo,
     fake_sim_vehicles,
     ignores_sigterm,
     ready_then_exit,
@@ -76,9 +77,10 @@ def test_that_a_fleet_whose_world_exits_0_completes_and_run_json_records_every_p
 
 def test_that_a_crashing_agent_stops_everyone_and_is_named_with_its_last_lines(tmp_path: Path) -> None:
     # Given agent 2 failing, agent 1 ignoring SIGTERM, and a world that would run forever
-    crash = script("import sys\nprint('connect ok')\nprint('boom: vehicle refused ARM', file=sys.stderr)\n"
-                   "sys.exit(3)\n")
-    fakes = FakeCommands(world=ready_then_hang(), agents={1: ignores_sigterm(), 2: crash})
+    fifo = tmp_path / "agent-1-ignores-sigterm"
+    os.mkfifo(fifo)  # agent 2 crashes only once agent 1 ignores SIGTERM
+    crash = after_fifo(fifo, "print('connect ok')\nprint('boom: vehicle refused ARM', file=sys.stderr)\nsys.exit(3)\n")
+    fakes = FakeCommands(world=ready_then_hang(), agents={1: ignores_sigterm(fifo=fifo), 2: crash})
     console, _ = _console()
     outcome = run_fleet(SCENARIO, [], "realtime", tmp_path / "run", options=FAST, commands=fakes,  # type: ignore[arg-type]
                         console=console)
