@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -32,6 +33,18 @@ LONGER = ("--set", "source.start_m=[40.0, 8.0]")
 COM_OF_LOSS_T_S = 1.0  # PX4's default, the stub's too
 
 
+def kill_at(t_s: float, name: str, seen: dict[str, float], *, group: bool) -> Callable[[Path], None]:
+    """An ``up`` watcher that SIGKILLs child ``name`` (its whole process group if ``group``) once the
+    leader has flown ``t_s``; the wall time of the kill goes to ``seen["killed"]``."""
+    def act(out: Path) -> None:
+        with FleetWatch(out) as watch:
+            watch.wait_sim_time(t_s)
+            pid = watch.process(name)["pid"]
+            seen["killed"] = time.time()
+            (os.killpg if group else os.kill)(pid, signal.SIGKILL)
+    return act
+
+
 def _assert_run_data_kept(out: Path, tlogs: int) -> None:
     assert (out / "result.json").exists() and (out / "trajectory.csv").stat().st_size > 0
     assert len(list((out / "tlogs").glob("*.tlog"))) == tlogs
@@ -41,13 +54,7 @@ def _assert_run_data_kept(out: Path, tlogs: int) -> None:
 def test_that_a_companion_killed_in_flight_fails_safe_and_rejoins_when_restarted(tmp_path):
     out = tmp_path / "run"
     seen: dict[str, float] = {}
-
-    def kill_agent_4(out: Path) -> None:
-        with FleetWatch(out) as watch:
-            watch.wait_sim_time(5.0)
-            seen["killed"] = time.time()
-            os.kill(watch.process("agent-4")["pid"], signal.SIGKILL)
-
+    kill_agent_4 = kill_at(5.0, "agent-4", seen, group=False)
     # given a running fleet whose agent 4 companion is killed 5 s after release (restarts allowed)
     done = up(SMALL, out, "realtime", "--restart-agents", "1", *LOW, *LONGER, on_start=kill_agent_4)
     # then the fleet still reached the source, and the run says what happened
@@ -174,13 +181,7 @@ def test_that_agents_reconnect_after_a_zenoh_router_restart(tmp_path):
 def test_that_a_vehicle_simulator_crash_is_reported_and_the_run_ends_with_a_result(tmp_path):
     out = tmp_path / "run"
     seen: dict[str, float] = {}
-
-    def crash_vehicles(out: Path) -> None:
-        with FleetWatch(out) as watch:
-            watch.wait_sim_time(5.0)
-            seen["killed"] = time.time()
-            os.killpg(watch.process("sim-vehicles")["pid"], signal.SIGKILL)
-
+    crash_vehicles = kill_at(5.0, "sim-vehicles", seen, group=True)
     # given a fleet whose vehicle simulator is killed (SIGKILL) 5 s after release
     done = up(SMALL, out, "realtime", *LOW, *LONGER, on_start=crash_vehicles)
     # then the run fails, says what happened and what the companions reported, and keeps its data
