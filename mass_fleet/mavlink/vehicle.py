@@ -5,6 +5,13 @@
   time-driven work (command retries, companion HEARTBEAT, telemetry-loss detection) against the
   injected clock. It never raises on bad bytes: garbage, foreign sysids and other components are
   counted in ``counters`` and dropped.
+* UDP: the vehicle's address is the sender of its first autopilot HEARTBEAT. After that, datagrams
+  from any other address are counted ``rx_foreign_address`` and dropped unparsed, and we send to
+  the vehicle only (pymavlink's ``udpin`` would answer every address that ever wrote to us, so one
+  stray datagram would get the setpoint stream copied to it, and a valid frame forged with the
+  vehicle's sysid would pass for the vehicle). While the vehicle is LOST any address may take over
+  with an autopilot HEARTBEAT of the same sysid (a restarted vehicle binds a new port). Datagrams
+  over :data:`MAX_DATAGRAM_BYTES` are counted ``rx_oversized`` and dropped unparsed.
 * Commands like MAVSDK: ``start_command`` returns a :class:`PendingCommand` that ``poll`` resends
   unchanged every ``command_timeout_s`` (0.5 s) up to ``command_retries`` (3) times, matching the
   ACK on command id and source (vehicle sysid, compid 1). ``command()`` is the blocking form and
@@ -21,6 +28,7 @@ commands from its own sys/comp pair); source_system is given, or the vehicle's s
 from __future__ import annotations
 
 import enum
+import errno
 import logging
 import math
 import os
@@ -50,6 +58,9 @@ Clock = Callable[[], float]
 """Seconds, monotonic (time.monotonic in realtime; sim time in lockstep)."""
 MAX_READS_PER_POLL = 2000
 """Bound one poll's work so a flooded link cannot starve the caller's control tick."""
+MAX_DATAGRAM_BYTES = 8192
+"""A vehicle sends one frame (<= 280 bytes) or a few per datagram; parsing a 64 KiB datagram of
+garbage costs pymavlink 30-50 ms, two control ticks at 50 Hz."""
 IN_PROGRESS_WAIT_S = 3.0
 """After MAV_RESULT_IN_PROGRESS, wait this long for the final ACK without resending (MAVSDK)."""
 _NOT_VEHICLE_TYPES = frozenset({mav.MAV_TYPE_GCS, mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_TYPE_GIMBAL,
@@ -226,6 +237,9 @@ class VehicleClient:
         self._conn.reconnect = lambda: None
         self._dead: str | None = None
         self._closed = False
+        self.peer: tuple[str, int] | None = None
+        """UDP: the vehicle's address (None before its first autopilot HEARTBEAT, and for TCP/serial)."""
+        self._sender: tuple[str, int] | None = None
         self.state = LinkState.WAITING
         self.lost_reason = ""
         self.sysid: int | None = None
@@ -285,18 +299,51 @@ class VehicleClient:
             if self._dead:
                 break
             try:
-                data = self._conn.recv(65536)
+                data, sender = self._receive_datagram() if datagrams else (self._conn.recv(65536), None)
             except OSError as err:
                 self._on_link_dead(f"read error: {err}")
                 break
-            if not data:
+            if data is None or (not datagrams and not data):
                 break
             if isinstance(data, str):
                 data = data.encode("latin-1")
             self.counters["rx_bytes"] += len(data)
+            if datagrams and not self._accept_datagram(data, sender):
+                continue
+            self._sender = sender
             handled += self._parse(data, datagrams)
         self._service(self.clock())
         return handled
+
+    def _receive_datagram(self) -> tuple[bytes | None, tuple[str, int] | None]:
+        """One datagram and its sender, or (None, None) when none is waiting."""
+        try:
+            data, sender = self._conn.port.recvfrom(mavutil.UDP_MAX_PACKET_LEN)
+        except OSError as err:
+            if err.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+                return None, None
+            raise
+        if self.url.scheme == "udpin" and self.peer is None:
+            self._conn.clients.add(sender)  # what pymavlink's recv does: our HEARTBEAT must find the vehicle
+        return data, sender
+
+    def _accept_datagram(self, data: bytes, sender: tuple[str, int] | None) -> bool:
+        if len(data) > MAX_DATAGRAM_BYTES:
+            self.counters["rx_oversized"] += 1
+            return False
+        if self.peer is not None and sender != self.peer and self.state is not LinkState.LOST:
+            self.counters["rx_foreign_address"] += 1
+            return False
+        return True
+
+    def _lock_peer(self) -> None:
+        """The datagram being handled carries the vehicle's HEARTBEAT: its sender is the vehicle."""
+        if self._sender is None or self._sender == self.peer:
+            return
+        self.peer = self._sender
+        if self.url.scheme == "udpin":
+            self._conn.clients = {self.peer}
+            self._conn.clients_last_alive = {self.peer: time.time()}
 
     def _parse(self, data: bytes, datagram: bool) -> int:
         codec = self._conn.mav
@@ -339,6 +386,7 @@ class VehicleClient:
                     self.counters["rx_unsupported_autopilot"] += 1
                     return False
                 self.sysid = src_sys
+                self._lock_peer()
                 if not self._fixed_source:
                     self._conn.mav.srcSystem = src_sys
                 log.info("%s: vehicle sysid %d, autopilot %s", self.url.text, src_sys, self.quirks.name)
@@ -351,12 +399,16 @@ class VehicleClient:
         if src_comp != messages.MAV_COMP_ID_AUTOPILOT1:
             self.counters["rx_other_component"] += 1
             return False
+        if kind == "LOCAL_POSITION_NED" and not all(map(math.isfinite, (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz))):
+            self.counters["rx_non_finite"] += 1  # the law would turn it into a NaN setpoint
+            return False
         self.counters["rx_messages"] += 1
         if kind == "HEARTBEAT":
             self.heartbeat = Heartbeat(msg.autopilot, msg.type, msg.base_mode, msg.custom_mode,
                                        msg.system_status, now)
             if self.state is not LinkState.CONNECTED and not self._dead:
                 if self.state is LinkState.LOST:
+                    self._lock_peer()
                     log.warning("%s: vehicle %d is back", self.url.text, self.sysid)
                 self.state = LinkState.CONNECTED
                 self.lost_reason = ""
