@@ -12,8 +12,9 @@ class CommsError(MassFleetError):
 class WireError(CommsError, ValueError):
     """Bytes that are not a valid message, or a message that cannot be encoded.
 
-    ``reason`` is a short stable code (``bad_magic``, ``bad_version``, ``wrong_type``,
-    ``wrong_length``, ``non_finite``, ``count_too_large``, ``bad_value``, ``bad_text``) that
+    ``reason`` is a short stable code (``oversized``, ``bad_magic``, ``bad_version``,
+    ``unknown_type``, ``wrong_type``, ``wrong_length``, ``non_finite``, ``count_too_large``,
+    ``bad_value``, ``bad_text``) that
     receivers use as the key of their drop counters; the message text says what exactly is wrong.
     """
 

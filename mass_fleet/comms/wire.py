@@ -23,7 +23,8 @@ Bodies (``struct`` formats, after the header):
 
 The length of every message is fully determined by its header and counts; anything else is a
 :class:`WireError`. All floats must be finite. A receiver can therefore drop garbage by catching
-one exception type and counting ``WireError.reason``.
+one exception type and counting ``WireError.reason``. Input longer than the longest message
+(:data:`MAX_MESSAGE_BYTES`) is refused as ``oversized`` before it is copied or parsed.
 """
 
 from __future__ import annotations
@@ -66,6 +67,9 @@ _TICK = struct.Struct("<qdBdB")
 _TRUTH = struct.Struct("<dddBB")
 _TRIPLE = struct.Struct("<ddd")
 _STATUS = struct.Struct("<HBH")
+
+MAX_MESSAGE_BYTES = _HEADER.size + _TRUTH.size + _TRIPLE.size * (MAX_GAUSSIANS + MAX_OBSTACLES)
+"""1758: a truth with every gaussian and obstacle; nothing valid is longer."""
 
 _U8 = (0, 0xFF)
 _U16 = (0, 0xFFFF)
@@ -157,7 +161,7 @@ def encode_status(status: AgentStatus) -> bytes:
 
 def decode(data: bytes | bytearray | memoryview) -> Message:
     """Decode any bus message; raises :class:`WireError` (and nothing else) on bad input."""
-    buf = bytes(data)
+    buf = _bounded(data)
     kind = _read_header(buf)
     if kind == MessageType.AGENT_STATE:
         return _decode_state_body(buf)
@@ -170,28 +174,28 @@ def decode(data: bytes | bytearray | memoryview) -> Message:
 
 def decode_state(data: bytes | bytearray | memoryview) -> AgentState:
     """Decode bytes that must be an :class:`AgentState`."""
-    buf = bytes(data)
+    buf = _bounded(data)
     _expect_type(buf, MessageType.AGENT_STATE)
     return _decode_state_body(buf)
 
 
 def decode_tick(data: bytes | bytearray | memoryview) -> ClockTick:
     """Decode bytes that must be a :class:`ClockTick`."""
-    buf = bytes(data)
+    buf = _bounded(data)
     _expect_type(buf, MessageType.CLOCK_TICK)
     return _decode_tick_body(buf)
 
 
 def decode_truth(data: bytes | bytearray | memoryview) -> WorldTruth:
     """Decode bytes that must be a :class:`WorldTruth`."""
-    buf = bytes(data)
+    buf = _bounded(data)
     _expect_type(buf, MessageType.WORLD_TRUTH)
     return _decode_truth_body(buf)
 
 
 def decode_status(data: bytes | bytearray | memoryview) -> AgentStatus:
     """Decode bytes that must be an :class:`AgentStatus`."""
-    buf = bytes(data)
+    buf = _bounded(data)
     _expect_type(buf, MessageType.AGENT_STATUS)
     return _decode_status_body(buf)
 
@@ -280,6 +284,12 @@ def _decode_status_body(buf: bytes) -> AgentStatus:
 # ---------------------------------------------------------------- helpers
 
 
+def _bounded(data: bytes | bytearray | memoryview) -> bytes:
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise WireError("oversized", f"message is {len(data)} bytes (no message is longer than {MAX_MESSAGE_BYTES})")
+    return bytes(data)
+
+
 def _header(kind: MessageType) -> bytes:
     return _HEADER.pack(MAGIC, WIRE_VERSION, kind)
 
@@ -295,7 +305,7 @@ def _read_header(buf: bytes) -> MessageType:
     try:
         return MessageType(kind)
     except ValueError:
-        raise WireError("wrong_type", f"unknown message type {kind}") from None
+        raise WireError("unknown_type", f"unknown message type {kind}") from None
 
 
 def _expect_type(buf: bytes, expected: MessageType) -> None:

@@ -99,10 +99,12 @@ def _status_with_length(n: int, text: bytes) -> bytes:
     ("data", "decoder", "reason", "message"),
     [
         (b"", wire.decode, "wrong_length", "message is 0 bytes (a header needs 4)"),
+        (bytes.fromhex(STATE_HEX) + bytes(2**20), wire.decode_state, "oversized",
+         "message is 1048668 bytes (no message is longer than 1758)"),
         (b"MF\x01", wire.decode, "wrong_length", "message is 3 bytes (a header needs 4)"),
         (b"XY\x01\x01", wire.decode, "bad_magic", "bad magic b'XY' (expected b'MF')"),
         (b"MF\x02\x01", wire.decode, "bad_version", "unknown wire version 2 (this build reads 1)"),
-        (b"MF\x01\x09", wire.decode, "wrong_type", "unknown message type 9"),
+        (b"MF\x01\x09", wire.decode, "unknown_type", "unknown message type 9"),
         (bytes.fromhex(TICK_HEX), wire.decode_state, "wrong_type", "message type is CLOCK_TICK (expected AGENT_STATE)"),
         (bytes.fromhex(STATE_HEX)[:-1], wire.decode, "wrong_length", "AgentState is 91 bytes (expected 92)"),
         (bytes.fromhex(STATE_HEX) + b"\0", wire.decode, "wrong_length", "AgentState is 93 bytes (expected 92)"),
