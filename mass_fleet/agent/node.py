@@ -13,6 +13,7 @@ time so the conductor knows this tick's setpoint has arrived.
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import selectors
@@ -181,13 +182,18 @@ class AgentNode:
         deadline = time.monotonic() + timeout_s
         next_step = time.monotonic()
         last_ms: int | None = -1
+        first_ms: int | None = None
         while not done():
             now = time.monotonic()
             if self.cfg.clock == "lockstep":
                 p = self.client.position
                 stamp = None if p is None else p.time_boot_ms
                 if stamp != last_ms:
-                    machine.step(0.0 if stamp is None else stamp / 1000.0)
+                    # the machine's clock starts at the first telemetry it sees: vehicle time that
+                    # passed before (the conductor runs it 4x while a cold kernel cache compiles at
+                    # warm-up) must not count against the phase entered on the 0.0 steps
+                    first_ms = stamp if first_ms is None else first_ms
+                    machine.step(0.0 if stamp is None or first_ms is None else (stamp - first_ms) / 1000.0)
                     last_ms = stamp
                 self._select(0.05)
                 self.client.poll()
@@ -386,6 +392,7 @@ class AgentNode:
     def run(self) -> None:
         try:
             self.warm_up()
+            self.client.discard_queued()  # telemetry that waited in the socket during the warm-up is stale
             self.bring_up()
             first = self.hold_until_release()
             self._set_phase(AgentPhase.RUN)
@@ -399,11 +406,14 @@ class AgentNode:
                      self.degraded_ticks, self.missed_ticks, np.percentile(lat, 50), np.percentile(lat, 99), self.worst_age_s,
                      {k: round(1e3 * v / max(self.ticks, 1), 3) for k, v in self.timing.items()})
             self.bring_down()
-            log.info("agent %d: bus counters %s", self.i, dict(self.bus.counters))
         except (MavlinkError, AgentError) as exc:
             text = f"vehicle lost: {exc}" if isinstance(exc, VehicleLost) else str(exc)
             self._set_phase(AgentPhase.FAILED, text)
             raise AgentError(text) from None
+        finally:
+            # what was received and dropped, by reason, as JSON (also after a failure: it may say why)
+            log.info("agent %d: bus counters %s", self.i, json.dumps(dict(sorted(self.bus.counters.items()))))
+            log.info("agent %d: mavlink counters %s", self.i, json.dumps(dict(sorted(self.client.counters.items()))))
 
     def close(self) -> None:
         for closer in (self.bus.close, self.client.close, self.selector.close, self.wakeup.close):

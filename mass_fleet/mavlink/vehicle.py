@@ -315,6 +315,26 @@ class VehicleClient:
         self._service(self.clock())
         return handled
 
+    def discard_queued(self) -> int:
+        """Drop every datagram waiting on a UDP link, unparsed; returns how many (0 for TCP/serial).
+
+        Telemetry that queued in the socket while the caller was busy (a companion warming up its
+        kernels) is stale: read later, its stamps would jump forward by that wait at once.
+        """
+        if self.url.scheme not in ("udpin", "udpout") or self._closed or self._dead:
+            return 0
+        dropped = 0
+        while dropped < 100_000:
+            try:
+                data, _ = self._receive_datagram()
+            except OSError:
+                break
+            if data is None:
+                break
+            dropped += 1
+        self.counters["rx_discarded"] += dropped
+        return dropped
+
     def _receive_datagram(self) -> tuple[bytes | None, tuple[str, int] | None]:
         """One datagram and its sender, or (None, None) when none is waiting."""
         try:

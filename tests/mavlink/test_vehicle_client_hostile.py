@@ -186,3 +186,17 @@ def test_that_a_corrupt_link_from_the_vehicle_itself_is_counted_and_dropped(link
     assert c["rx_garbage"] > 100 and c["rx_foreign_sysid"] > 100 and c["rx_other_component"] == 0
     assert c["rx_oversized"] == 1 and c["rx_non_finite"] == 1
     assert client.connected and client.position.time_boot_ms == 1000 and client.position.north_m == 1.0
+
+
+def test_that_telemetry_queued_while_the_caller_was_busy_is_discarded_unread(link) -> None:  # noqa: ANN001
+    # given a vehicle that sent heartbeats and positions while nobody read the socket
+    client, vehicle, _attacker, _clock = link
+    for k in range(50):
+        vehicle.heartbeat()
+        vehicle.position(k)
+    # when the queue is discarded, then fresh telemetry arrives
+    dropped = client.discard_queued()
+    connect(client, vehicle)
+    # then none of the stale datagrams was parsed, and the link came up on the fresh ones
+    assert dropped == 100 and client.counters["rx_discarded"] == 100
+    assert client.counters["rx_messages"] == 2 and client.position.time_boot_ms == 1
