@@ -40,6 +40,8 @@ _TYPE_OF: dict[Target, wire.MessageType] = {
     "state": wire.MessageType.AGENT_STATE, "truth": wire.MessageType.WORLD_TRUTH,
     "tick": wire.MessageType.CLOCK_TICK, "status": wire.MessageType.AGENT_STATUS,
 }
+_DECODE = {"state": wire.decode_state, "truth": wire.decode_truth, "tick": wire.decode_tick,
+           "status": wire.decode_status}
 _STATE_FLOATS = tuple(18 + 8 * i for i in range(9))
 _TICK_FLOATS = (12, 21)
 _POOL = 64
@@ -59,10 +61,8 @@ class Hostile:
 def receiver_reason(target: Target, payload: bytes, agent_id: int, newest: Message | None) -> str | None:
     """The drop reason an endpoint counts ``payload`` under on ``target``'s key (of ``agent_id`` for
     state and status), given the newest real message there; None if it would be accepted."""
-    decode = {"state": wire.decode_state, "truth": wire.decode_truth, "tick": wire.decode_tick,
-              "status": wire.decode_status}[target]
     try:
-        message = decode(payload)
+        message = _DECODE[target](payload)
     except WireError as exc:
         return exc.reason
     if isinstance(message, (AgentState, AgentStatus)) and message.agent_id != agent_id:
@@ -107,19 +107,27 @@ class HostileGenerator:
 
     # ------------------------------------------------------------ real traffic
 
-    def observe(self, target: Target, payload: bytes) -> None:
-        """A real message seen on ``target``'s key (states of other agents are kept for id spoofs)."""
+    def observe(self, target: Target, payload: bytes, key_agent_id: int | None = None) -> None:
+        """A message seen on ``target``'s key (for states and statuses, of agent ``key_agent_id``).
+
+        Kept only if a receiver would accept it (of the right type and id, newer than the newest):
+        so our own payloads, echoed back by the network, never become material. States of other
+        agents only lend their ids to the id spoofs.
+        """
         try:
-            message = wire.decode(payload)
+            message = _DECODE[target](payload)
         except WireError:
             return
-        if isinstance(message, (AgentState, AgentStatus)) and message.agent_id != self.agent_id:
-            self._other_ids.add(message.agent_id)
+        if isinstance(message, (AgentState, AgentStatus)):
+            if key_agent_id is not None and message.agent_id != key_agent_id:
+                return
+            if message.agent_id != self.agent_id:
+                self._other_ids.add(message.agent_id)
+                return
+        if receiver_reason(target, payload, self.agent_id, self._newest.get(target)) is not None:
             return
         self._pool[target].append(bytes(payload))
-        newest = self._newest.get(target)
-        if newest is None or _order(message) > _order(newest):
-            self._newest[target] = message
+        self._newest[target] = message
 
     def ready(self) -> bool:
         """Every target has a real message to mutate."""
