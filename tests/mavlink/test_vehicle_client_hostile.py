@@ -200,3 +200,28 @@ def test_that_telemetry_queued_while_the_caller_was_busy_is_discarded_unread(lin
     # then none of the stale datagrams was parsed, and the link came up on the fresh ones
     assert dropped == 100 and client.counters["rx_discarded"] == 100
     assert client.counters["rx_messages"] == 2 and client.position.time_boot_ms == 1
+
+
+def test_that_a_udpout_link_drops_datagrams_from_others_too() -> None:
+    # given a vehicle bound on a port and a client sending to it (udpout), connected by its HEARTBEAT
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    client = VehicleClient(f"udpout://127.0.0.1:{sock.getsockname()[1]}", clock=FakeClock())
+    attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        client.poll()  # our companion HEARTBEAT tells the vehicle where we are
+        assert select.select([sock], [], [], 2.0)[0]
+        _, ours = sock.recvfrom(65535)
+        codec = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=1)
+        sock.sendto(mavlink.MAVLink_heartbeat_message(2, 12, 29, PX4_OFFBOARD, 4, 3).pack(codec), ours)
+        poll_until(client, lambda: client.connected, "connected")
+        # when another socket sends a position forged with the vehicle's sysid, then the vehicle its own
+        attacker.sendto(mavlink.MAVLink_local_position_ned_message(1, 99.0, 0, 0, 0, 0, 0).pack(codec), ours)
+        sock.sendto(mavlink.MAVLink_local_position_ned_message(2, 1.0, 0, 0, 0, 0, 0).pack(codec), ours)
+        poll_until(client, lambda: client.position is not None, "position")
+        # then only the vehicle's was taken
+        assert client.position.north_m == 1.0 and client.counters["rx_foreign_address"] == 1
+    finally:
+        client.close()
+        sock.close()
+        attacker.close()
