@@ -19,7 +19,6 @@ from launch_helpers import (
     ignores_sigterm,
     ready_then_exit,
     ready_then_hang,
-    script,
 )
 from rich.console import Console
 

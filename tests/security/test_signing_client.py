@@ -41,11 +41,17 @@ class Spoofer:
             self.mav.signing.secret_key, self.mav.signing.sign_outgoing = key, True
             self.mav.signing.timestamp = 2**40
 
+    def frame(self, msg: object) -> bytes:
+        return msg.pack(self.mav)  # type: ignore[attr-defined, no-any-return]
+
     def send(self, msg: object) -> None:
-        self.sock.sendto(msg.pack(self.mav), ("127.0.0.1", self.port))  # type: ignore[attr-defined]
+        self.sock.sendto(self.frame(msg), ("127.0.0.1", self.port))
+
+    def frame_of_fake_position(self) -> bytes:
+        return self.frame(mavlink.MAVLink_local_position_ned_message(1, FAKE_NORTH_M, 0, 0, 0, 0, 0))
 
     def fake_position(self) -> None:
-        self.send(mavlink.MAVLink_local_position_ned_message(1, FAKE_NORTH_M, 0, 0, 0, 0, 0))
+        self.sock.sendto(self.frame_of_fake_position(), ("127.0.0.1", self.port))
 
     def close(self) -> None:
         self.sock.close()
@@ -79,13 +85,21 @@ def test_that_a_signing_client_commands_a_signed_vehicle_and_drops_spoofed_telem
         assert state["armed"] and state["signing"] == {"enabled": True, "rejected": 0}
         assert state["counters"]["rx_signed_ok"] >= 2
         assert client.counters["rx_signed_ok"] > 0 and client.signing is not None and client.signing.rejected == 0
-        # when a spoofer sends a fake position unsigned, another one with a wrong key, and a HEARTBEAT unsigned
+        # when spoofers off the path (their own addresses) send a fake position unsigned, another
+        # with a wrong key, and an unsigned HEARTBEAT: the client talks to its vehicle's address only
         for spoofer in spoofers:
             spoofer.fake_position()
         spoofers[0].send(mavlink.MAVLink_heartbeat_message(2, 12, 29, 0, 3, 3))
-        _poll_until(client, "2 rejects and 1 unsigned HEARTBEAT",
-                    lambda: client.signing.rejected == 2 and client.counters["rx_accepted_unsigned"] == 1)  # type: ignore[union-attr]
-        # then the fakes were dropped (one each way), and the position is still the vehicle's
+        _poll_until(client, "3 datagrams from foreign addresses", lambda: client.counters["rx_foreign_address"] >= 3)
+        # and when the same frames come from the vehicle's own address (an attacker on the link
+        # itself, e.g. the radio: handed to the client as if received from the vehicle)
+        for frame in (spoofers[0].frame_of_fake_position(), spoofers[1].frame_of_fake_position(),
+                      spoofers[0].frame(mavlink.MAVLink_heartbeat_message(2, 12, 29, 0, 3, 3))):
+            client._sender = client.peer  # noqa: SLF001 - the sender poll() would have recorded
+            client._parse(frame, True)  # noqa: SLF001
+        # then signing dropped the fakes (one each way), let the HEARTBEAT through, and the
+        # position is still the vehicle's
+        assert client.signing.rejected == 2 and client.counters["rx_accepted_unsigned"] == 1  # type: ignore[union-attr]
         assert client.counters["rx_rejected_unsigned"] == 1 and client.counters["rx_rejected_bad_signature"] == 1
         assert client.position is not None and client.position.north_m != FAKE_NORTH_M
         assert client.counters["rx_garbage"] == 0
