@@ -273,12 +273,14 @@ def keygen(directory: Path, agent_count: int, force: bool) -> None:
 @click.option("--spawn", default=None,
               help="N,E of the vehicle's local origin in the fleet frame [default: fleet.vehicles.origins_m, else the agent's start].")
 @click.option("--tlog", type=click.Path(path_type=Path), default=None, help="Also log the vehicle link to this .tlog file.")
+@click.option("--preflight-timeout", "preflight_timeout_s", type=click.FloatRange(min=1.0), default=90.0, show_default=True,
+              help="Seconds to wait for the autopilot's pre-arm checks (position estimate) before giving up.")
 @set_option
 @secrets_option
 @click.option("--log-level", default="info", show_default=True)
 @_friendly_errors
 def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_endpoint: str, fleet: str | None,
-          clock: str, spawn: str | None, tlog: Path | None, overrides: tuple[str, ...], secrets_dir: Path | None,
+          clock: str, spawn: str | None, tlog: Path | None, preflight_timeout_s: float, overrides: tuple[str, ...], secrets_dir: Path | None,
           log_level: str) -> None:
     """One agent's companion process: bring the vehicle up, fly the law with the neighbours, land."""
     from mass_fleet.agent.node import AgentConfig, AgentNode
@@ -299,7 +301,7 @@ def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_end
     key = secrets.signing_key() if secrets else None
     config = AgentConfig(agent_id, vehicle_url or default_url, clock,  # type: ignore[arg-type]
                          _spawn(spawn) or (float(origin[0]), float(origin[1])),
-                         start_m=(float(start[0]), float(start[1])), tlog=tlog,
+                         start_m=(float(start[0]), float(start[1])), tlog=tlog, preflight_timeout_s=preflight_timeout_s,
                          signing_key=key.key if key else None, signing_timestamp=key.timestamp if key else 0)
     auth = secrets.agent_credentials(agent_id) if secrets else None
     with ZenohBus.open(client_endpoint(zenoh_endpoint, auth, loopback_only=False)) as bus:

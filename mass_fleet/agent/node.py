@@ -95,6 +95,8 @@ class AgentConfig:
     """Fleet-frame release point (None: the spawn, where the built-in stubs put each vehicle)."""
     tlog: Path | None = None
     """Keep a .tlog of the vehicle link here (external vehicles; the stubs keep their own)."""
+    preflight_timeout_s: float = 90.0
+    """How long the bring-up waits for the autopilot's pre-arm checks (a cold GPS can take longer)."""
     signing_key: bytes | None = None
     """MAVLink 2 signing key for the vehicle link (None: unsigned, as MAVSDK)."""
     signing_timestamp: int = 0
@@ -220,7 +222,7 @@ class AgentNode:
     # ------------------------------------------------------------------ phases
 
     def bring_up(self) -> None:
-        config = BringUpConfig(position_rate_hz=self.s.run.control_rate_hz,
+        config = BringUpConfig(position_rate_hz=self.s.run.control_rate_hz, preflight_timeout_s=self.cfg.preflight_timeout_s,
                                extra_intervals_hz=tuple((m, -1.0) for m in _UNNEEDED_STREAMS),
                                xy_vel_max_m_s=self.s.fleet.limits.speed_max_m_s,
                                acc_hor_max_m_s2=self.s.fleet.limits.accel_max_m_s2)

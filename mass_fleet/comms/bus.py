@@ -57,7 +57,8 @@ class Bus(Transport):
         return WorldEndpoint(self, fleet)
 
     def supervisor_endpoint(
-        self, fleet: str, *, clock: Clock = time.monotonic, on_update: OnUpdate | None = None
+        self, fleet: str, *, clock: Clock = time.monotonic, on_update: OnUpdate | None = None,
+        states_of: tuple[int, ...] | None = None,
     ) -> SupervisorEndpoint:
-        """Endpoint watching every agent of ``fleet``."""
-        return SupervisorEndpoint(self, fleet, clock=clock, on_update=on_update)
+        """Endpoint watching every agent of ``fleet`` (the states of ``states_of`` only, if given)."""
+        return SupervisorEndpoint(self, fleet, clock=clock, on_update=on_update, states_of=states_of)

@@ -225,7 +225,12 @@ class WorldEndpoint(_Endpoint):
 
 
 class SupervisorEndpoint(_Endpoint):
-    """Watches every agent of one fleet (wildcards) for live progress: states, statuses, liveliness."""
+    """Watches every agent of one fleet (wildcards) for live progress: states, statuses, liveliness.
+
+    ``states_of`` limits the state subscription to those agents (e.g. the leader): every state
+    delivered costs a callback and a decode per tick, and a watcher that needs only the leader's
+    position should not pay for the whole fleet's at the control rate.
+    """
 
     def __init__(
         self,
@@ -234,13 +239,15 @@ class SupervisorEndpoint(_Endpoint):
         *,
         clock: Clock = time.monotonic,
         on_update: OnUpdate | None = None,
+        states_of: tuple[int, ...] | None = None,
     ) -> None:
         super().__init__(transport, fleet, clock, on_update)
         self._states: dict[int, Received] = {}
         self._statuses: dict[int, AgentStatus] = {}
         self._alive: set[int] = set()
         try:
-            self._keep(transport.subscribe(self.keys.all_states, self._on_state))
+            for key in ([self.keys.all_states] if states_of is None else [self.keys.state(i) for i in states_of]):
+                self._keep(transport.subscribe(key, self._on_state))
             self._keep(transport.subscribe(self.keys.all_statuses, self._on_status))
             self._keep(transport.subscribe_liveliness(self.keys.all_alive, self._on_alive))
         except BaseException:

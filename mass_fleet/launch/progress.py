@@ -61,7 +61,9 @@ class FleetView:
 
     def __init__(self, bus: Bus, fleet: str, agent_count: int) -> None:
         self.agent_count = agent_count
-        self.endpoint: SupervisorEndpoint = bus.supervisor_endpoint(fleet)
+        # the leader's state only (sim time, distance to the source): the rows show phases from the
+        # agents' statuses; the whole fleet's states at the control rate cost the run its speed
+        self.endpoint: SupervisorEndpoint = bus.supervisor_endpoint(fleet, states_of=(1,))
         self._lock = threading.Lock()
         self._truth: WorldTruth | None = None
         try:

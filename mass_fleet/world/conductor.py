@@ -84,7 +84,9 @@ class World:
         self.field = build.source_field(scenario)
         self.obstacles = build.obstacles(scenario)
         self.world = bus.world_endpoint(fleet)
-        self.watch = bus.supervisor_endpoint(fleet)
+        # the leader's state decides the capture; the whole fleet's only feeds the states log,
+        # needed when no vehicle simulator keeps a truth log (external vehicles)
+        self.watch = bus.supervisor_endpoint(fleet, states_of=(1,) if states_log is None else None)
         self.clock = clock
         self.control = control
         self.n = scenario.fleet.agent_count
@@ -262,7 +264,7 @@ def spawn_to_start(scenario: Scenario) -> list[tuple[float, float]]:
 def run_world(scenario: Scenario, bus: Bus, fleet: str, clock: Clock, control: VehicleControl | None, out_dir: Path,
               ready_timeout_s: float = 120.0, loss_timeout_s: float = 2.0) -> WorldRecord:
     out_dir.mkdir(parents=True, exist_ok=True)
-    states = StatesLog(out_dir / "states.csv", scenario.fleet.agent_count)
+    states = StatesLog(out_dir / "states.csv", scenario.fleet.agent_count) if control is None else None
     world = World(scenario, bus, fleet, clock, control, states)
     try:
         log.info("waiting for %d agents to be ready", world.n)
@@ -281,7 +283,8 @@ def run_world(scenario: Scenario, bus: Bus, fleet: str, clock: Clock, control: V
         log.warning("world stopped by %s at t = %.2f s; writing what it saw", exc, world.record.end_t_s)
         raise
     finally:
-        states.close()
+        if states is not None:
+            states.close()
         world.record.write(out_dir / "world.json")
     return world.record
 

@@ -64,11 +64,37 @@ class OutsideObserver:
             self.states = {i: r.state.seq for i, r in watch.snapshot().items()}
 
 
+TWO_AT_ONCE = 2
+"""Lockstep fleets at once: one 7-agent fleet keeps ~1.6 of the 2 cores busy (the rest is the
+conductor waiting for the slowest process), so two overlap their waits; a lockstep run's figures
+do not depend on its speed."""
+
+
+@pytest.fixture(scope="module")
+def canonical_runs(tmp_path_factory):
+    """The six canonical scenarios through `up --clock lockstep`, two fleets at a time (free ports
+    and fleet ids keep them apart); static_mapf with an outside observer on its router."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    root = tmp_path_factory.mktemp("canonical")
+    observer = OutsideObserver()
+
+    def run(name):
+        done = up(SCENARIOS / f"{name}.yaml", root / name, "lockstep",
+                  on_start=observer if name == "static_mapf" else None)
+        return name, (done, root / name)
+
+    with ThreadPoolExecutor(TWO_AT_ONCE) as pool:
+        runs = dict(pool.map(run, CANONICAL))
+    return runs, observer
+
+
+@pytest.mark.timeout(1200)  # the first one waits for all six runs
 @pytest.mark.parametrize("name", CANONICAL)
-def test_that_lockstep_up_gives_the_simulators_figures(tmp_path, name):
-    observer = OutsideObserver() if name == "static_mapf" else None
-    done = up(SCENARIOS / f"{name}.yaml", tmp_path / "run", "lockstep", on_start=observer)
-    out = tmp_path / "run"
+def test_that_lockstep_up_gives_the_simulators_figures(canonical_runs, name):
+    runs, shared_observer = canonical_runs
+    done, out = runs[name]
+    observer = shared_observer if name == "static_mapf" else None
     assert done.returncode == 0, done.stderr[-3000:]
     result = json.loads((out / "result.json").read_text())
     assert result["schema"] == "mass-fleet/result/1" and result["mode"] == "lockstep"
@@ -97,15 +123,23 @@ def test_that_lockstep_up_gives_the_simulators_figures(tmp_path, name):
 
 
 def test_that_lockstep_runs_are_deterministic(tmp_path):
+    from concurrent.futures import ThreadPoolExecutor
+
+    # given the same scenario flown twice at the same time (so on a differently loaded machine)
     args = ("--set", "run.duration_s=3")
-    for run in ("a", "b"):
-        assert up(SCENARIOS / "shrink_move_vapf.yaml", tmp_path / run, "lockstep", *args).returncode == 0
+    with ThreadPoolExecutor(TWO_AT_ONCE) as pool:
+        done = list(pool.map(lambda run: up(SCENARIOS / "shrink_move_vapf.yaml", tmp_path / run, "lockstep", *args),
+                             ("a", "b")))
+    assert [d.returncode for d in done] == [0, 0], [d.stderr[-2000:] for d in done]
+    # then both wrote the same bytes
     assert (tmp_path / "a" / "result.json").read_bytes() == (tmp_path / "b" / "result.json").read_bytes()
     assert (tmp_path / "a" / "trajectory.csv").read_bytes() == (tmp_path / "b" / "trajectory.csv").read_bytes()
 
 
 def test_that_realtime_up_reaches_the_source_within_the_realtime_tolerance(tmp_path):
-    done = up(SCENARIOS / "static.yaml", tmp_path / "run", "realtime")
+    # scenarios/static.yaml flown at 4 m instead of 10: the law is planar, and climbing and landing
+    # the extra 6 m in real time costs the suite 15 s
+    done = up(SCENARIOS / "static.yaml", tmp_path / "run", "realtime", "--set", "fleet.altitude_m=4")
     assert done.returncode == 0, done.stderr[-3000:]
     result = json.loads((tmp_path / "run" / "result.json").read_text())
     assert result["mode"] == "realtime"

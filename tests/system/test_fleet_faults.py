@@ -18,10 +18,14 @@ from mass_fleet.launch.supervisor import FleetOptions, run_fleet
 
 
 class VehiclesWithoutPosition(FleetCommands):
-    """sim-vehicles whose estimator never gets a position: PX4 then refuses OFFBOARD and arming."""
+    """sim-vehicles whose estimator never gets a position (PX4 then refuses OFFBOARD and arming),
+    and companions that wait 20 s for it instead of 90 (the test's time, not a different path)."""
 
     def sim_vehicles(self, plan):  # type: ignore[no-untyped-def]
         return [*super().sim_vehicles(plan), "--ekf-delay-s", "100000"]
+
+    def agent(self, plan, agent_id):  # type: ignore[no-untyped-def]
+        return [*super().agent(plan, agent_id), "--preflight-timeout", "20"]
 
 
 @pytest.mark.slow
@@ -37,7 +41,7 @@ def test_that_a_vehicle_that_never_passes_its_preflight_checks_stops_the_fleet_w
     assert outcome.failed_process is not None  # the world or the agent itself, whichever notices first
     text = " ".join(outcome.last_lines)
     assert "agent" in text and "failed" in text
-    assert "PREFLIGHT failed: timed out after 90 s waiting for the pre-arm checks" in text
+    assert "PREFLIGHT failed: timed out after 20 s waiting for the pre-arm checks" in text
     run = json.loads((tmp_path / "run" / "run.json").read_text())
     assert run["outcome"] == "failed"
     assert all(p["exit_code"] is not None for p in run["processes"])

@@ -77,16 +77,21 @@ def counters(out: Path, agent_id: int, kind: str) -> Counter[str]:
 
 
 def test_that_a_fleet_under_hostile_network_input_flies_exactly_as_without(tmp_path: Path) -> None:
-    # given a clean lockstep run of the small fleet (four agents, every one agent 2's neighbour but itself)
+    # given the small fleet in lockstep (four agents, every one agent 2's neighbour but itself)
     scenario = load_scenario(SCENARIO)
     graph = build.scenario_graph(scenario)
     agents = range(1, scenario.fleet.agent_count + 1)
     readers = {i for i in agents if TARGET - 1 in graph.neighbours[i - 1]}
-    clean = fly(tmp_path / "clean")
-    assert clean.outcome == "completed", clean.error
-    # when the same fleet flies while an outside client sends it hostile Zenoh payloads and MAVLink
+    # when the same fleet flies, at the same time as the clean one (a lockstep run does not depend on
+    # the machine's load), while an outside client sends it hostile Zenoh payloads and MAVLink
+    from concurrent.futures import ThreadPoolExecutor
+
     fuzzer = FleetFuzzer(payloads=10_000, target_agent=TARGET)
-    attacked = fly(tmp_path / "attacked", fuzzer)
+    with ThreadPoolExecutor(2) as pool:
+        clean_run = pool.submit(fly, tmp_path / "clean")
+        attacked = fly(tmp_path / "attacked", fuzzer)
+        clean = clean_run.result()
+    assert clean.outcome == "completed", clean.error
     # then the attack ran in flight, sent every class, and >= 10 000 payloads on the companions' keys
     assert fuzzer.error is None, fuzzer.error
     by_target = Counter({t: 0 for t in ("state", "truth", "tick", "status")})

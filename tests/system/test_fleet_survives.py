@@ -84,30 +84,41 @@ def test_that_a_companion_killed_in_flight_fails_safe_and_rejoins_when_restarted
     print(f"FIGURES kill: Hold {hold_after_s:.3f} s after the last setpoint; seeking {result['seeking_time_s']} s")
 
 
-def test_that_the_fleet_reaches_the_source_over_a_lossy_jittery_mavlink_link(tmp_path):
+def test_that_external_px4_vehicles_are_flown_at_their_urls_over_a_lossy_jittery_link(tmp_path):
     scenario = load_scenario(SMALL)
-    spawns = [tuple(map(float, p)) for p in build.start_positions(scenario)]
+    # given PX4-profile vehicles started outside the fleet, booted 3 m west of their agents' start
+    # points, whose every MAVLink datagram, either way, crosses a relay that drops 10 % and delays
+    # the rest by 0-20 ms (so some arrive out of order)
+    origins = [(float(n), float(e) - 3.0) for n, e in build.start_positions(scenario)]
     out = tmp_path / "run"
     with reserve_udp_block(4) as relay_block:
         relay_base = relay_block.base
-    # given PX4-profile vehicles whose every MAVLink datagram, either way, crosses a relay that drops
-    # 10 % and delays the rest by 0-20 ms (so some arrive out of order)
-    with ExternalStubs(spawns, tmp_path / "stubs.log", send_to_base=relay_base) as stubs:
+    with ExternalStubs(origins, tmp_path / "stubs.log", send_to_base=relay_base) as stubs:
         companion_ports = [int(u.rsplit(":", 1)[1]) for u in stubs.urls]
         with LossyRelay([relay_base + i for i in range(4)], companion_ports, loss=0.10, jitter_s=0.020, seed=1) as relay:
-            # when the fleet flies them as external vehicles
+            # when `up --vehicles external` flies them (their URLs and origins in fleet.vehicles)
             done = up(SMALL, out, "realtime", "--vehicles", "external", *LOW,
-                      "--set", f"fleet.vehicles.urls=[{', '.join(stubs.urls)}]")
+                      "--set", f"fleet.vehicles.urls=[{', '.join(stubs.urls)}]",
+                      "--set", f"fleet.vehicles.origins_m=[{', '.join(f'[{n}, {e}]' for n, e in origins)}]")
             counts = relay.counts
-    # then it still reaches the source, close to the simulator's time
+    # then it still reaches the source, close to the simulator's time, having flown 3 m east first
+    # (within 5 %: a lost setpoint leaves the last acceleration feed-forward in force, so the lossy
+    # fleet arrives early; the lockstep tests hold the simulator's figures to 1 %)
     assert done.returncode == 0, done.stderr[-3000:]
     result = result_of(out)
     sim = sim_result(SMALL)
     assert result["reached"] and result["collisions"] == [], result
     assert abs(result["seeking_time_s"] - sim["seeking_time_s"]) <= 0.05 * sim["seeking_time_s"], result
+    for o, (lead, whole) in zip(result["obstacles"], sim["obstacles"], strict=True):
+        assert abs(o["leader_min_edge_distance_m"] - lead) <= 0.5 and abs(o["fleet_min_edge_distance_m"] - whole) <= 0.5, o
     lost = counts.dropped / (counts.dropped + counts.forwarded)
     assert 0.08 <= lost <= 0.12, counts
-    _assert_run_data_kept(out, 4)  # the companions' own tlogs (external vehicles keep none for us)
+    # and no stub was the fleet's: the result is the companions' telemetry, each kept the link's tlog
+    assert result["measured_from"] == "companion telemetry (states.csv)"
+    tlogs = sorted((out / "tlogs").glob("agent-*.tlog"))
+    assert len(tlogs) == 4
+    assert all(len(tlog_frames(t, "SET_POSITION_TARGET_LOCAL_NED")) >= result["ticks"] for t in tlogs)
+    _assert_run_data_kept(out, 4)
     print(f"FIGURES lossy: {counts.dropped} of {counts.dropped + counts.forwarded} datagrams dropped ({lost:.1%}); "
           f"seeking {result['seeking_time_s']} s vs sim {sim['seeking_time_s']} s")
 
@@ -161,7 +172,7 @@ def test_that_agents_reconnect_after_a_zenoh_router_restart(tmp_path):
 
     try:
         # given a fleet connected through an outside router that is killed and restarted 5 s after release
-        done = up(SMALL, out, "realtime", "--zenoh-router", router.endpoint, *LOW, *LONGER, on_start=restart_router)
+        done = up(SMALL, out, "realtime", "--zenoh-router", router.endpoint, *LOW, on_start=restart_router)
     finally:
         router.stop()
     # then every agent's state came back through the new router, and the fleet reached the source
