@@ -27,6 +27,12 @@ PX4_HOME = (47.397742, 8.545594, 488.0)
 """PX4 SITL's default home (Zurich); also the stubs'."""
 ARDUPILOT_HOME = (-35.363261, 149.165230, 584.0)
 """ArduPilot SITL's default home (CMAC)."""
+PX4_API_REMOTE_BASE = 14540
+"""PX4 instance i sends its API link to this + i (instances above 9 all to this + 9)."""
+PX4_API_LOCAL_BASE = 14580
+"""PX4 instance i binds its API link on this + i."""
+ARDUPILOT_SERIAL0_BASE = 5760
+"""ArduPilot SITL instance I serves SERIAL0 on TCP this + 10 I."""
 
 
 @dataclass(frozen=True)
@@ -47,7 +53,8 @@ def px4_plan(scenario: Scenario, model: str = "gz_x500", autostart: int = 4001) 
     for i, (north, east) in enumerate(build.start_positions(scenario), start=1):
         commands.append(f'PX4_SYS_AUTOSTART={autostart} PX4_SIM_MODEL={model} PX4_GZ_MODEL_POSE="{east:.3f},{north:.3f}" '
                         f"./build/px4_sitl_default/bin/px4 -i {i}")
-        urls.append(f"udpin://127.0.0.1:{14540 + i}" if i <= 9 else f"udpout://127.0.0.1:{14580 + i}")
+        urls.append(f"udpin://127.0.0.1:{PX4_API_REMOTE_BASE + i}" if i <= 9
+                    else f"udpout://127.0.0.1:{PX4_API_LOCAL_BASE + i}")
     return SitlPlan(commands, urls)
 
 
@@ -60,5 +67,5 @@ def ardupilot_plan(scenario: Scenario, home: tuple[float, float, float] = ARDUPI
         instance = i - 1
         commands.append(f"Tools/autotest/sim_vehicle.py -v ArduCopter -I {instance} --sysid {i} --no-mavproxy "
                         f"--custom-location={lat:.7f},{lon:.7f},{alt:g},0")
-        urls.append(f"tcp://127.0.0.1:{5760 + 10 * instance}")
+        urls.append(f"tcp://127.0.0.1:{ARDUPILOT_SERIAL0_BASE + 10 * instance}")
     return SitlPlan(commands, urls)

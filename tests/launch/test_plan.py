@@ -42,11 +42,11 @@ def test_that_world_and_agents_get_fleet_endpoint_clock_and_overrides() -> None:
 def test_that_external_vehicles_are_flown_at_their_urls_with_a_companion_tlog() -> None:
     # given a plan for external vehicles that booted elsewhere than the release points
     plan = _plan("realtime", ("fleet.vehicles.origins_m=[[0, 0], [0, 10]]",), vehicles="external",
-                 external_urls=("tcp://127.0.0.1:5760", "tcp://127.0.0.1:5770"))
+                 external_urls=("tcp://127.0.0.1:25760", "tcp://127.0.0.1:25770"))
     # when agent 2's command line is built
     argv = FleetCommands().agent(plan, 2)
     # then it connects to its URL, knows where its vehicle's origin is, and keeps its own tlog
-    assert argv[argv.index("--vehicle") + 1] == "tcp://127.0.0.1:5770"
+    assert argv[argv.index("--vehicle") + 1] == "tcp://127.0.0.1:25770"
     assert "--spawn=0,10" in argv
     assert argv[argv.index("--tlog") + 1] == "/o/tlogs/agent-2.tlog"
 

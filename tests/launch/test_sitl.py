@@ -10,7 +10,8 @@ import yaml
 
 from helpers import REPO, SCENARIOS
 from mass_fleet.config import build, load_scenario
-from mass_fleet.launch.sitl import ARDUPILOT_HOME, EARTH_RADIUS_M, ardupilot_plan, px4_plan
+from mass_fleet.launch.sitl import (ARDUPILOT_HOME, ARDUPILOT_SERIAL0_BASE, EARTH_RADIUS_M, PX4_API_LOCAL_BASE,
+                                    PX4_API_REMOTE_BASE, ardupilot_plan, px4_plan)
 
 
 def test_that_px4_instance_i_is_agent_i_at_its_start_point_in_gazebo_enu():
@@ -19,20 +20,22 @@ def test_that_px4_instance_i_is_agent_i_at_its_start_point_in_gazebo_enu():
     # agent 3 starts 2.5 m north, 4.33 m east: Gazebo's ENU pose is "east,north"
     assert plan.commands[2].endswith("./build/px4_sitl_default/bin/px4 -i 3")
     assert 'PX4_GZ_MODEL_POSE="4.330,2.500"' in plan.commands[2]
-    assert plan.urls[:2] == ["udpin://127.0.0.1:14541", "udpin://127.0.0.1:14542"]
+    assert plan.urls[:2] == [f"udpin://127.0.0.1:{PX4_API_REMOTE_BASE + 1}", f"udpin://127.0.0.1:{PX4_API_REMOTE_BASE + 2}"]
 
 
 def test_that_px4_instances_above_nine_are_dialled_on_their_own_api_port():
     # given a 19-agent fleet: PX4 sends instances > 9 to the shared port 14549
     plan = px4_plan(load_scenario(SCENARIOS / "hex" / "hex_19.yaml"))
-    assert plan.urls[8] == "udpin://127.0.0.1:14549"
-    assert plan.urls[9] == "udpout://127.0.0.1:14590" and plan.urls[18] == "udpout://127.0.0.1:14599"
+    assert plan.urls[8] == f"udpin://127.0.0.1:{PX4_API_REMOTE_BASE + 9}"
+    assert plan.urls[9] == f"udpout://127.0.0.1:{PX4_API_LOCAL_BASE + 10}"
+    assert plan.urls[18] == f"udpout://127.0.0.1:{PX4_API_LOCAL_BASE + 19}"
 
 
 def test_that_ardupilot_instance_i_minus_1_is_agent_i_on_serial0_at_its_start_point():
     scenario = load_scenario(SCENARIOS / "static.yaml")
     plan = ardupilot_plan(scenario)
-    assert plan.urls[0] == "tcp://127.0.0.1:5760" and plan.urls[6] == "tcp://127.0.0.1:5820"
+    assert plan.urls[0] == f"tcp://127.0.0.1:{ARDUPILOT_SERIAL0_BASE}"
+    assert plan.urls[6] == f"tcp://127.0.0.1:{ARDUPILOT_SERIAL0_BASE + 60}"
     assert "-I 1 --sysid 2 --no-mavproxy" in plan.commands[1]
     # agent 2 starts 5 m north of agent 1: the same longitude, 5 m of latitude further
     lat, lon = (float(x) for x in plan.commands[1].split("--custom-location=")[1].split(",")[:2])

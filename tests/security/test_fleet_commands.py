@@ -8,7 +8,7 @@ from mass_fleet.launch.plan import FleetCommands, FleetPlan
 
 
 def _plan(tmp_path: Path, secrets_dir: Path | None) -> FleetPlan:
-    return FleetPlan(fleet="f1", zenoh_endpoint="tcp/127.0.0.1:7447", clock="lockstep",
+    return FleetPlan(fleet="f1", zenoh_endpoint="tcp/127.0.0.1:27447", clock="lockstep",
                      scenario_path=tmp_path / "s.yaml", overrides=(), agent_count=2,
                      spawns_m=((0.0, 0.0), (3.0, -4.0)), api_base_port=20000, out_dir=tmp_path,
                      secrets_dir=secrets_dir)
