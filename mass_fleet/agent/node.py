@@ -389,7 +389,7 @@ class AgentNode:
     def run_realtime(self, first: ClockTick) -> None:
         release = time.monotonic() - first.t_s
         period = self.params.period_s
-        k = 0
+        k = max(0, int(first.t_s / period))  # a restarted companion joins at the fleet's current tick
         while True:
             deadline = release + k * period
             while (left := deadline - time.monotonic()) > 0:

@@ -71,17 +71,22 @@ def test_that_a_companion_killed_in_flight_fails_safe_and_rejoins_when_restarted
     hold_after_s = failsafe - last_setpoint
     assert hold_after_s <= COM_OF_LOSS_T_S + 0.25, hold_after_s
     # its neighbours noticed through liveliness within one second
+    noticed_s = []
     for j in (1, 2, 3):
         gone = [t for t in log_times(out / "logs" / f"agent-{j}.log", r"neighbour 4 gone \(liveliness\)") if t >= killed - 0.01]
         assert gone and gone[0] - killed <= 1.0, (j, gone, killed)
+        noticed_s.append(gone[0] - killed)
     # the restarted companion joined the fleet in flight and flew the law to the end
     rejoined = (out / "logs" / "agent-4.restart1.log").read_text()
     assert "joining the fleet in flight" in rejoined
     assert "run over after" in rejoined
+    joined_s = log_times(out / "logs" / "agent-4.restart1.log", "joining the fleet in flight")[0] - killed
     run = run_json(out)
     assert run["outcome"] == "completed" and run["agent_restarts"] == {"4": 1}
     _assert_run_data_kept(out, 4)
-    print(f"FIGURES kill: Hold {hold_after_s:.3f} s after the last setpoint; seeking {result['seeking_time_s']} s")
+    print(f"FIGURES kill: Hold {hold_after_s:.3f} s after the last setpoint; neighbours noticed after "
+          f"{', '.join(f'{x:.3f}' for x in noticed_s)} s; re-joined {joined_s:.1f} s after the kill; "
+          f"seeking {result['seeking_time_s']} s")
 
 
 def test_that_external_px4_vehicles_are_flown_at_their_urls_over_a_lossy_jittery_link(tmp_path):
