@@ -201,6 +201,7 @@ class World:
             captured = self._captured(t_s, k - 1, loss_timeout_s)
             self._log_states(t_s)
             self.record.ticks, self.record.end_t_s = k, k * self.period_s  # kept current: a stopped run still has them
+            self.record.wall_s = time.monotonic() - t0
             spent["publish"] += b - a
             spent["step"] += c - b
             spent["capture"] += time.monotonic() - c
@@ -226,6 +227,7 @@ class World:
             captured = self._captured(t_s, -1, 0.0)
             self._log_states(t_s)
             self.record.ticks, self.record.end_t_s = k, time.monotonic() - start
+            self.record.wall_s = self.record.end_t_s
             if captured and self.scenario.run.stop_at_capture:
                 self.record.end_reason = "captured"
                 break
