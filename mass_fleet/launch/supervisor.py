@@ -96,6 +96,10 @@ class FleetOutcome:
     error: str | None = None
     last_lines: list[str] = field(default_factory=list)
     """End of the failed process's output."""
+    notes: list[str] = field(default_factory=list)
+    """Faults the fleet flew through (a companion lost in flight, restarted, ...)."""
+    agent_reports: dict[int, str] = field(default_factory=dict)
+    """Agents that reported a failure, with their last status text."""
 
     @property
     def run_json(self) -> Path:
@@ -105,11 +109,6 @@ class FleetOutcome:
     def world_json(self) -> Path | None:
         path = self.out_dir / "world.json"
         return path if path.exists() else None
-
-    notes: list[str] = field(default_factory=list)
-    """Faults the fleet flew through (a companion lost in flight, restarted, ...)."""
-    agent_reports: dict[int, str] = field(default_factory=dict)
-    """Agents that reported a failure, with their last status text."""
 
     def result_extra(self) -> dict[str, Any]:
         """What result.json says about how the run went (the fleet id, random, is in run.json)."""
@@ -205,8 +204,8 @@ class _FleetRun:
         self.external_urls: tuple[str, ...] = ()
         self.stub_autopilot = "px4"
         self.restarts: dict[int, int] = {}
-        self.died_in_flight: list[str] = []
         """agent id -> times started again after dying in flight."""
+        self.died_in_flight: list[str] = []
         self.vehicles_lost_at: float | None = None
         self.interrupted = asyncio.Event()
         self.signal_name: str | None = None
