@@ -203,9 +203,6 @@ class AgentNode:
                 p = self.client.position
                 stamp = None if p is None else p.time_boot_ms
                 if stamp != last_ms:
-                    # the machine's clock starts at the first telemetry it sees: vehicle time that
-                    # passed before (the conductor runs it 4x while a cold kernel cache compiles at
-                    # warm-up) must not count against the phase entered on the 0.0 steps
                     first_ms = stamp if first_ms is None else first_ms
                     machine.step(0.0 if stamp is None or first_ms is None else (stamp - first_ms) / 1000.0)
                     last_ms = stamp
