@@ -288,6 +288,7 @@ def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_end
     from mass_fleet.comms.zenoh_config import client_endpoint
     from mass_fleet.config import build
     from mass_fleet.config.loader import load_scenario
+    from mass_fleet.launch.sitl import PX4_API_REMOTE_BASE
 
     _logging(log_level)
     scenario = load_scenario(scenario_file, overrides)
@@ -296,7 +297,7 @@ def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_end
     start = build.start_positions(scenario)[agent_id - 1]
     origin = build.vehicle_origins(scenario)[agent_id - 1]
     urls = scenario.fleet.vehicles.urls
-    default_url = urls[agent_id - 1] if urls else f"udpin://127.0.0.1:{14540 + agent_id - 1}"
+    default_url = urls[agent_id - 1] if urls else f"udpin://127.0.0.1:{PX4_API_REMOTE_BASE + agent_id - 1}"
     secrets = _load_secrets(secrets_dir)
     key = secrets.signing_key() if secrets else None
     config = AgentConfig(agent_id, vehicle_url or default_url, clock,  # type: ignore[arg-type]
