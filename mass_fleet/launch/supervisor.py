@@ -395,13 +395,20 @@ class _FleetRun:
         assert agent_id is not None and self.plan is not None
         self.died_in_flight.append(child.name)
         done = self.restarts.get(agent_id, 0)
-        self.notes.append(f"{child.name} exited with code {child.record.exit_code} in flight"
-                          + ("; restarting it" if done < self.options.restart_agents else "; the fleet flies on without it"))
+        exited = f"{child.name} exited with code {child.record.exit_code} in flight"
         if done < self.options.restart_agents:
+            self.notes.append(f"{exited}; restarting it")
             self.restarts[agent_id] = done + 1
             self._pending_restarts.append(asyncio.ensure_future(
                 self._start(f"agent-{agent_id}.restart{done + 1}", "agent", self.commands.agent(self.plan, agent_id),
                             agent_id=agent_id)))
+        elif agent_id == 1:
+            # the capture is agent 1's: without the leader the rest would fly on to the duration for nothing
+            self.notes.append(f"{exited}; the run ends: the capture is the leader's")
+            self._finish("failed", child.name, f"{exited} and was not restarted (--restart-agents): "
+                         "without the leader the fleet cannot capture", child.last_lines())
+        else:
+            self.notes.append(f"{exited}; the fleet flies on without it")
 
     def _vehicle_loss_error(self) -> str:
         sim = next((c for c in self.runner.children if c.record.role == "sim-vehicles"), None)

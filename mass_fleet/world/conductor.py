@@ -32,9 +32,12 @@ from mass_fleet.config import build
 from mass_fleet.config.models import Scenario
 from mass_fleet.errors import MassFleetError
 from mass_fleet.world.states_log import StatesLog
-from mass_fleet.world.vehicle_control import VehicleControl
+from mass_fleet.world.vehicle_control import VehicleControl, VehicleControlError
 
 log = logging.getLogger("mass_fleet.world")
+CAPTURE_CONFIRM_S = 0.5
+"""Realtime: how far the fleet flies on, by the vehicles' clock, after the world sees the capture
+(see World._capture_confirmed). The figures stop at the truth's own capture, so it never counts."""
 PRE_RELEASE_SPEEDUP = 4.0
 """Lockstep, before release and after the end: the vehicles' clock runs this many times faster than
 the wall clock while the companions bring their vehicles up or down. The companions' bring-up runs
@@ -62,6 +65,8 @@ class WorldRecord:
     end_reason: str = "not released"
     ticks: int = 0
     end_t_s: float = 0.0
+    end_vehicle_time_s: float | None = None
+    """Realtime with a vehicle simulator: its clock when the run ended (the result's truth ends there)."""
     scale: list[tuple[float, float]] = field(default_factory=list)
     """(t_s, agent 1's scale) per tick."""
     late_setpoints: dict[int, int] = field(default_factory=dict)
@@ -220,6 +225,7 @@ class World:
         total = int(round(self.scenario.run.duration_s / self.period_s))
         start = time.monotonic()
         k = 0
+        captured_at_s: float | None = None
         while k < total:
             t_s = k * self.period_s
             self._publish(k, t_s, release_vehicle_time_s + t_s, released=True)
@@ -228,16 +234,36 @@ class World:
             self._log_states(t_s)
             self.record.ticks, self.record.end_t_s = k, time.monotonic() - start
             self.record.wall_s = self.record.end_t_s
-            if captured and self.scenario.run.stop_at_capture:
+            if captured and self.scenario.run.stop_at_capture and captured_at_s is None:
+                captured_at_s = self.record.end_t_s
                 self.record.end_reason = "captured"
+            if captured_at_s is not None and self._capture_confirmed(captured_at_s, release_vehicle_time_s, start):
                 break
             time.sleep(max(0.0, start + k * self.period_s - time.monotonic()))
         else:
-            self.record.end_reason = "duration"
+            if captured_at_s is None:
+                self.record.end_reason = "duration"
         self.record.ticks = k
         self.record.end_t_s = time.monotonic() - start
         self.record.wall_s = self.record.end_t_s
+        if self.control is not None:
+            self.record.end_vehicle_time_s = self._vehicle_time_s()
         self._publish(k, k * self.period_s, release_vehicle_time_s + k * self.period_s, released=True, finished=True)
+
+    def _capture_confirmed(self, captured_at_s: float, release_vehicle_time_s: float, start: float) -> bool:
+        """Realtime: has the fleet flown on CAPTURE_CONFIRM_S past the capture, by the vehicles' clock?
+
+        The leader reports its telemetry propagated to the moment it publishes, so the world sees
+        the capture a little before the vehicle is really there, long before when the vehicle
+        simulator is starved of CPU and its clock falls behind. Ending the law there would brake
+        the vehicle short of the radius, and the truth log would rightly say "not reached".
+        """
+        if self.control is None:  # external vehicles: their clock is the wall clock
+            return time.monotonic() - start >= captured_at_s + CAPTURE_CONFIRM_S
+        try:
+            return self._vehicle_time_s() >= release_vehicle_time_s + captured_at_s + CAPTURE_CONFIRM_S
+        except VehicleControlError:  # the simulator is gone: nothing more will fly
+            return True
 
     def _log_states(self, t_s: float) -> None:
         if self.states_log is not None:

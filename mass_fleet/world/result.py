@@ -77,7 +77,10 @@ def fleet_trajectory(scenario: Scenario, truth_log: Path, world: dict[str, Any],
     else:
         t, pos, vel = read_states_log(truth_log.with_name("states.csv"), n)
         spawn_m = np.zeros_like(spawn_m)  # already in the fleet frame
-    end_t = float(world.get("end_t_s", t[-1] if len(t) else 0.0))
+    if truth_log.exists() and world.get("end_vehicle_time_s") is not None:
+        end_t = float(world["end_vehicle_time_s"]) - release  # realtime: the vehicles' clock, not the world's
+    else:
+        end_t = float(world.get("end_t_s", t[-1] if len(t) else 0.0))
     stop = np.searchsorted(t, end_t + 1e-9)
     t, pos, vel = t[:stop], pos[:stop], vel[:stop]
     if len(t) == 0:

@@ -85,7 +85,8 @@ def worst_neighbour_age_s(out: Path, agents: int) -> float:
 
 def assert_within_realtime_tolerance(result: dict, sim: dict, tau: float) -> None:
     """SCENARIOS.md, 'Realtime without propagation' with tau the worst neighbour-data age used."""
-    assert result["reached"] and result["collisions"] == []
+    assert result["reached"], {k: result.get(k) for k in ("end_reason", "duration_s", "notes", "outcome", "error")}
+    assert result["collisions"] == []
     t_sim = sim["seeking_time_s"]
     assert -0.01 * t_sim <= result["seeking_time_s"] - t_sim <= (0.01 + 0.6 * tau) * t_sim, (result["seeking_time_s"], t_sim, tau)
     for o, (lead, whole) in zip(result["obstacles"], sim["obstacles"], strict=True):
@@ -99,6 +100,36 @@ def result_of(out: Path) -> dict:
 
 def run_json(out: Path) -> dict:
     return json.loads((out / "run.json").read_text())
+
+
+def stall_vehicles_near_capture(scenario: Path, margin_m: float, stall_s: float, seen: dict[str, float]):
+    """An ``up`` watcher that freezes sim-vehicles (SIGSTOP, then SIGCONT) for ``stall_s`` once the
+    leader reports itself within ``margin_m`` of the capture radius, as a loaded machine starves it;
+    the wall time of the stall goes to ``seen["stalled"]``."""
+    import math
+    import os
+    import signal
+    import time
+
+    from mass_fleet.config import build
+
+    s = load_scenario(scenario)
+    field, radius = build.source_field(s), s.run.capture_radius_m
+
+    def near(endpoint) -> bool:
+        r = endpoint.snapshot().get(1)
+        return r is not None and math.dist(r.state.pos_m, field.centre(r.state.t_s)) <= radius + margin_m
+
+    def act(out: Path) -> None:
+        with FleetWatch(out) as watch:
+            if not watch.endpoint.wait(near, 300):
+                return
+            pid = watch.process("sim-vehicles")["pid"]
+            os.kill(pid, signal.SIGSTOP)
+            seen["stalled"] = time.time()
+            threading.Event().wait(stall_s)  # the stall's length, not a wait for anything
+            os.kill(pid, signal.SIGCONT)
+    return act
 
 
 class FleetWatch:

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from fleet_checks import (assert_within_fleet_tolerance, assert_within_realtime_tolerance, setpoints_in_tlog, sim_result,
-                          up, worst_neighbour_age_s)
+                          stall_vehicles_near_capture, up, worst_neighbour_age_s)
 from helpers import SCENARIOS
 
 pytestmark = pytest.mark.slow
@@ -139,8 +139,14 @@ def test_that_lockstep_runs_are_deterministic(tmp_path):
 def test_that_realtime_up_reaches_the_source_within_the_realtime_tolerance(tmp_path):
     # scenarios/static.yaml flown at 4 m instead of 10: the law is planar, and climbing and landing
     # the extra 6 m in real time costs the suite 15 s
-    done = up(SCENARIOS / "static.yaml", tmp_path / "run", "realtime", "--set", "fleet.altitude_m=4")
+    seen: dict[str, float] = {}
+    # and the vehicle simulator frozen for 0.3 s just before the capture, as a loaded machine starves
+    # it: the leader's reported position runs ahead of the frozen truth, and a world that ended the
+    # run there braked the leader short of the radius ("captured", yet not reached; CI saw it)
+    stall = stall_vehicles_near_capture(SCENARIOS / "static.yaml", 0.05, 0.3, seen)
+    done = up(SCENARIOS / "static.yaml", tmp_path / "run", "realtime", "--set", "fleet.altitude_m=4", on_start=stall)
     assert done.returncode == 0, done.stderr[-3000:]
+    assert "stalled" in seen
     result = json.loads((tmp_path / "run" / "result.json").read_text())
     assert result["mode"] == "realtime"
     # SCENARIOS.md's realtime tolerance, with tau the worst neighbour-data age the companions used

@@ -194,6 +194,23 @@ def test_that_agents_reconnect_after_a_zenoh_router_restart(tmp_path):
           f"after the restart; seeking {result['seeking_time_s']} s")
 
 
+def test_that_losing_the_leader_for_good_ends_the_run_at_once_with_a_result(tmp_path):
+    out = tmp_path / "run"
+    seen: dict[str, float] = {}
+    # given a fleet whose leader's companion is killed 2 s after release, with no restarts allowed
+    done = up(SMALL, out, "realtime", *LOW, on_start=kill_at(2.0, "agent-1", seen, group=False))
+    # then the run fails there, naming the leader (the capture is agent 1's: the rest flying on to
+    # the duration would be for nothing), and keeps its data
+    assert done.returncode == 1
+    assert "agent-1 exited with code -9 in flight and was not restarted" in done.stderr, done.stderr[-2000:]
+    result = result_of(out)
+    assert result["outcome"] == "failed" and result["failed_process"] == "agent-1", result
+    assert not result["reached"]
+    assert result["duration_s"] <= 10.0, result
+    _assert_run_data_kept(out, 4)
+    print(f"FIGURES leader lost: run ended after {result['duration_s']} s of flight")
+
+
 def test_that_a_vehicle_simulator_crash_is_reported_and_the_run_ends_with_a_result(tmp_path):
     out = tmp_path / "run"
     seen: dict[str, float] = {}
