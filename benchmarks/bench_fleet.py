@@ -1,7 +1,7 @@
 """The fleet's speed: lockstep real-time factor, per-companion latency, CPU and memory.
 
     ./dev python benchmarks/bench_fleet.py [--scenario scenarios/static.yaml] [--duration 20]
-        [--clock lockstep|realtime]
+        [--clock lockstep|realtime] [--set KEY=VALUE ...]
 
 Runs `mass-fleet up` once and prints, from its world.json and the companions' logs: the real-time
 factor (sim seconds per wall second; 1.0 = real time) beside the in-process simulator's on the
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import subprocess
 import sys
@@ -21,10 +22,17 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
+
 REPO = Path(__file__).resolve().parent.parent
 
 
-def sample_rss(out: Path, stop: threading.Event, peak: dict[str, int]) -> None:
+TICKS_PER_S = os.sysconf("SC_CLK_TCK")
+
+
+def sample_processes(out: Path, stop: threading.Event, peak: dict[str, int],
+                     cpu: dict[str, list[tuple[float, float]]]) -> None:
+    """Every 0.5 s, each child's resident memory (peak kept) and (wall time, CPU seconds so far)."""
     while not stop.wait(0.5):
         try:
             run = json.loads((out / "run.json").read_text())
@@ -33,11 +41,22 @@ def sample_rss(out: Path, stop: threading.Event, peak: dict[str, int]) -> None:
         for p in run.get("processes", []):
             try:
                 status = Path(f"/proc/{p['pid']}/status").read_text()
+                stat = Path(f"/proc/{p['pid']}/stat").read_text()
             except (OSError, KeyError, TypeError):
                 continue
             m = re.search(r"VmRSS:\s+(\d+) kB", status)
             if m:
                 peak[p["name"]] = max(peak.get(p["name"], 0), int(m.group(1)))
+            fields = stat.rpartition(")")[2].split()  # after "(comm)": state is field 3, utime 14, stime 15
+            cpu.setdefault(p["name"], []).append((time.time(), (int(fields[11]) + int(fields[12])) / TICKS_PER_S))
+
+
+def cpu_between(series: list[tuple[float, float]], t0: float, t1: float) -> float:
+    """CPU seconds a process used between wall times t0 and t1 (interpolated between samples)."""
+    if len(series) < 2:
+        return 0.0
+    times, used = zip(*series, strict=True)
+    return float(np.interp(t1, times, used) - np.interp(t0, times, used))
 
 
 def main() -> None:
@@ -45,12 +64,14 @@ def main() -> None:
     ap.add_argument("--scenario", default=str(REPO / "scenarios" / "static.yaml"))
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--clock", default="lockstep", choices=["lockstep", "realtime"])
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a scenario override, as for mass-fleet up (e.g. run.control_rate_hz=50)")
     args = ap.parse_args()
     sys.path.insert(0, str(REPO))
     from mass_fleet.config import load_scenario
     from mass_fleet.sim.simulator import simulate
 
-    overrides = [f"run.duration_s={args.duration}", "run.stop_at_capture=false"]
+    overrides = [f"run.duration_s={args.duration}", "run.stop_at_capture=false", *args.set]
     scenario = load_scenario(args.scenario, overrides)
     simulate(scenario)
     t0 = time.perf_counter()
@@ -58,12 +79,12 @@ def main() -> None:
     sim_rtf = args.duration / (time.perf_counter() - t0)
 
     out = Path(tempfile.mkdtemp(prefix="bench-fleet-")) / "run"
-    stop, peak = threading.Event(), {}
-    sampler = threading.Thread(target=sample_rss, args=(out, stop, peak), daemon=True)
+    stop, peak, cpu = threading.Event(), {}, {}
+    sampler = threading.Thread(target=sample_processes, args=(out, stop, peak, cpu), daemon=True)
     sampler.start()
     t0 = time.perf_counter()
     done = subprocess.run([sys.executable, "-m", "mass_fleet", "up", args.scenario, "--clock", args.clock, "--out", str(out),
-                           *[x for o in overrides for x in ("--set", o)]], capture_output=True, text=True, cwd=REPO)
+                           *[x for o in overrides for x in ("--set", o)]], check=False, capture_output=True, text=True, cwd=REPO)
     total = time.perf_counter() - t0
     stop.set()
     if done.returncode != 0:
@@ -75,6 +96,8 @@ def main() -> None:
     print(f"fleet real-time factor      {rtf:8.2f}   (world: {world.get('time_per_tick_ms', {})} ms per tick)")
     print(f"in-process simulator        {sim_rtf:8.0f}   (fleet = 1/{sim_rtf / rtf:.0f} of it)")
     print(f"whole `up` wall time        {total:8.1f} s (bring-up and landing included)")
+    t0 = world["release_wall_time_s"]  # CPU while the law flies: release to the end of the run
+    cpu_s = {name: cpu_between(series, t0, t0 + world["wall_s"]) for name, series in cpu.items()}
     for log in sorted((out / "logs").glob("agent-*.log")):
         m = re.search(r"\((\d+) with missing neighbours, (\d+) missed\); sample-to-setpoint ms p50 ([\d.]+) p99 ([\d.]+)",
                       log.read_text())
@@ -83,6 +106,12 @@ def main() -> None:
                   f"   peak RSS {peak.get(log.stem, 0) / 1024:.0f} MiB")
     for name in ("sim-vehicles", "world"):
         print(f"{name:12s} peak RSS {peak.get(name, 0) / 1024:.0f} MiB")
+    agents = [v for k, v in cpu_s.items() if k.startswith("agent-")]
+    if agents:
+        per_tick_ms = 1e3 * sum(agents) / len(agents) / world["ticks"]
+        print(f"CPU from release to the end ({world['wall_s']:.1f} s of wall time, {world['ticks']} ticks):")
+        print(f"  per companion per control tick {per_tick_ms:.2f} ms; companions {sum(agents):.1f} s, "
+              + ", ".join(f"{k} {v:.1f} s" for k, v in cpu_s.items() if not k.startswith("agent-")))
     print(f"output kept in {out}")
 
 

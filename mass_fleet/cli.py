@@ -354,8 +354,9 @@ def world(scenario_file: Path, zenoh_endpoint: str, fleet: str | None, clock: st
     except WorldStopped as exc:
         click.echo(f"world: stopped by {exc}; world.json written", err=True)
         sys.exit(143)
+    captured = "" if record.captured_t_s is None else f"; captured at t = {record.captured_t_s:.2f} s"
     click.echo(f"world: run over ({record.end_reason}) at t = {record.end_t_s:.2f} s, {record.ticks} ticks, "
-               f"{record.wall_s:.1f} s wall")
+               f"{record.wall_s:.1f} s wall{captured}")
 
 
 @main.command()

@@ -402,13 +402,16 @@ class _FleetRun:
             self._pending_restarts.append(asyncio.ensure_future(
                 self._start(f"agent-{agent_id}.restart{done + 1}", "agent", self.commands.agent(self.plan, agent_id),
                             agent_id=agent_id)))
-        elif agent_id == 1:
+        elif agent_id == 1 and not self._world_exited():
             # the capture is agent 1's: without the leader the rest would fly on to the duration for nothing
             self.notes.append(f"{exited}; the run ends: the capture is the leader's")
             self._finish("failed", child.name, f"{exited} and was not restarted (--restart-agents): "
                          "without the leader the fleet cannot capture", child.last_lines())
         else:
             self.notes.append(f"{exited}; the fleet flies on without it")
+
+    def _world_exited(self) -> bool:
+        return any(c.record.role == "world" and c.record.exit_code is not None for c in self.runner.children)
 
     def _vehicle_loss_error(self) -> str:
         sim = next((c for c in self.runner.children if c.record.role == "sim-vehicles"), None)

@@ -65,6 +65,9 @@ class WorldRecord:
     end_reason: str = "not released"
     ticks: int = 0
     end_t_s: float = 0.0
+    captured_t_s: float | None = None
+    """When the world saw agent 1 inside the capture radius (lockstep: sim time; realtime: wall
+    seconds since release). A realtime run ends CAPTURE_CONFIRM_S later."""
     end_vehicle_time_s: float | None = None
     """Realtime with a vehicle simulator: its clock when the run ended (the result's truth ends there)."""
     scale: list[tuple[float, float]] = field(default_factory=list)
@@ -212,7 +215,7 @@ class World:
             spent["capture"] += time.monotonic() - c
             self.record.time_per_tick_ms = {name: round(1e3 * v / k, 4) for name, v in spent.items()}
             if captured and self.scenario.run.stop_at_capture:
-                self.record.end_reason = "captured"
+                self.record.end_reason, self.record.captured_t_s = "captured", self.record.end_t_s
                 break
         else:
             self.record.end_reason = "duration"
@@ -225,7 +228,6 @@ class World:
         total = int(round(self.scenario.run.duration_s / self.period_s))
         start = time.monotonic()
         k = 0
-        captured_at_s: float | None = None
         while k < total:
             t_s = k * self.period_s
             self._publish(k, t_s, release_vehicle_time_s + t_s, released=True)
@@ -234,14 +236,13 @@ class World:
             self._log_states(t_s)
             self.record.ticks, self.record.end_t_s = k, time.monotonic() - start
             self.record.wall_s = self.record.end_t_s
-            if captured and self.scenario.run.stop_at_capture and captured_at_s is None:
-                captured_at_s = self.record.end_t_s
-                self.record.end_reason = "captured"
-            if captured_at_s is not None and self._capture_confirmed(captured_at_s, release_vehicle_time_s, start):
+            if captured and self.scenario.run.stop_at_capture and self.record.captured_t_s is None:
+                self.record.end_reason, self.record.captured_t_s = "captured", self.record.end_t_s
+            if self.record.captured_t_s is not None and self._capture_confirmed(release_vehicle_time_s, start):
                 break
             time.sleep(max(0.0, start + k * self.period_s - time.monotonic()))
         else:
-            if captured_at_s is None:
+            if self.record.captured_t_s is None:
                 self.record.end_reason = "duration"
         self.record.ticks = k
         self.record.end_t_s = time.monotonic() - start
@@ -250,7 +251,7 @@ class World:
             self.record.end_vehicle_time_s = self._vehicle_time_s()
         self._publish(k, k * self.period_s, release_vehicle_time_s + k * self.period_s, released=True, finished=True)
 
-    def _capture_confirmed(self, captured_at_s: float, release_vehicle_time_s: float, start: float) -> bool:
+    def _capture_confirmed(self, release_vehicle_time_s: float, start: float) -> bool:
         """Realtime: has the fleet flown on CAPTURE_CONFIRM_S past the capture, by the vehicles' clock?
 
         The leader reports its telemetry propagated to the moment it publishes, so the world sees
@@ -258,10 +259,12 @@ class World:
         simulator is starved of CPU and its clock falls behind. Ending the law there would brake
         the vehicle short of the radius, and the truth log would rightly say "not reached".
         """
+        assert self.record.captured_t_s is not None
+        until_s = self.record.captured_t_s + CAPTURE_CONFIRM_S
         if self.control is None:  # external vehicles: their clock is the wall clock
-            return time.monotonic() - start >= captured_at_s + CAPTURE_CONFIRM_S
+            return time.monotonic() - start >= until_s
         try:
-            return self._vehicle_time_s() >= release_vehicle_time_s + captured_at_s + CAPTURE_CONFIRM_S
+            return self._vehicle_time_s() >= release_vehicle_time_s + until_s
         except VehicleControlError:  # the simulator is gone: nothing more will fly
             return True
 
@@ -303,7 +306,8 @@ def run_world(scenario: Scenario, bus: Bus, fleet: str, clock: Clock, control: V
             world.run_lockstep(release, loss_timeout_s)
         else:
             world.run_realtime(release)
-        log.info("run over (%s) at t = %.2f s after %d ticks", world.record.end_reason, world.record.end_t_s, world.record.ticks)
+        log.info("run over (%s) at t = %.2f s after %d ticks%s", world.record.end_reason, world.record.end_t_s, world.record.ticks,
+                 "" if world.record.captured_t_s is None else f"; captured at t = {world.record.captured_t_s:.2f} s")
         world.wind_down(60.0)
     except WorldStopped as exc:
         if world.record.release_vehicle_time_s is not None and world.record.end_reason == "not released":

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from external_vehicles import ExternalStubs
-from fleet_checks import FleetWatch, log_times, result_of, run_json, sim_result, tlog_frames, up
+from fleet_checks import FleetWatch, log_times, result_of, run_json, sim_result, tlog_frames, up, worst_neighbour_age_s
 from lossy_relay import LossyRelay
 from mass_fleet.comms.zenoh_config import free_tcp_endpoint
 from mass_fleet.config import build, load_scenario
@@ -106,14 +106,16 @@ def test_that_external_px4_vehicles_are_flown_at_their_urls_over_a_lossy_jittery
                       "--set", f"fleet.vehicles.urls=[{', '.join(stubs.urls)}]",
                       "--set", f"fleet.vehicles.origins_m=[{', '.join(f'[{n}, {e}]' for n, e in origins)}]")
             counts = relay.counts
-    # then it still reaches the source, close to the simulator's time, having flown 3 m east first
-    # (within 5 %: a lost setpoint leaves the last acceleration feed-forward in force, so the lossy
-    # fleet arrives early; the lockstep tests hold the simulator's figures to 1 %)
+    # then it still reaches the source, close to the simulator's time, having flown 3 m east first:
+    # early by up to 10 % (a vehicle whose setpoint is lost flies on the last one, as PX4 does, so
+    # the lossy fleet keeps speed the law meant to shed: runs here came in 4.5-5.1 % early), late by
+    # no more than SCENARIOS.md's realtime tolerance; the lockstep tests hold the simulator to 1 %
     assert done.returncode == 0, done.stderr[-3000:]
     result = result_of(out)
     sim = sim_result(SMALL)
     assert result["reached"] and result["collisions"] == [], result
-    assert abs(result["seeking_time_s"] - sim["seeking_time_s"]) <= 0.05 * sim["seeking_time_s"], result
+    t_sim, tau = sim["seeking_time_s"], worst_neighbour_age_s(out, 4)
+    assert -0.10 * t_sim <= result["seeking_time_s"] - t_sim <= (0.01 + 0.6 * tau) * t_sim, (result["seeking_time_s"], t_sim, tau)
     for o, (lead, whole) in zip(result["obstacles"], sim["obstacles"], strict=True):
         assert abs(o["leader_min_edge_distance_m"] - lead) <= 0.5 and abs(o["fleet_min_edge_distance_m"] - whole) <= 0.5, o
     lost = counts.dropped / (counts.dropped + counts.forwarded)

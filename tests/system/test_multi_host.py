@@ -170,7 +170,7 @@ def test_that_a_fleet_split_over_two_companion_hosts_reaches_the_source_through_
     wall_s = time.monotonic() - started
     used = {h.name: h.counters() - before[h.name] for h in lan.hosts}
 
-    # then the world saw agent 1 capture the source (end_t_s: wall seconds from release), within
+    # then the world saw agent 1 capture the source (captured_t_s: wall seconds from release), within
     # SCENARIOS.md's realtime tolerance, 1 % + 60 %/s x tau with tau the worst neighbour-data age,
     # applied on both sides: this layout runs 0.4-2.9 % ahead of the simulator's 17.43 s (more
     # with more ticks missed under load; 1.2 % with every process on one host and none missed, so
@@ -180,7 +180,7 @@ def test_that_a_fleet_split_over_two_companion_hosts_reaches_the_source_through_
     ages = [float(m) for p in agents.values() for m in re.findall(r"worst neighbour age ([\d.]+) s", p.text())]
     assert len(ages) == 4
     tau = max(ages)
-    seeking_s = record["end_t_s"]
+    seeking_s = record["captured_t_s"]
     assert abs(seeking_s - t_sim) <= (0.01 + 0.6 * tau) * t_sim, (seeking_s, t_sim, tau)
     # and every companion had its neighbours (two of its three are on the other host) on almost every tick
     runs = {i: re.search(r"run over after (\d+) ticks \((\d+) with missing neighbours", p.text()) for i, p in agents.items()}
