@@ -255,8 +255,8 @@ class World:
         """Realtime: has the fleet flown on CAPTURE_CONFIRM_S past the capture, by the vehicles' clock?
 
         The leader reports its telemetry propagated to the moment it publishes, so the world sees
-        the capture a little before the vehicle is really there, long before when the vehicle
-        simulator is starved of CPU and its clock falls behind. Ending the law there would brake
+        the capture a little before the vehicle is really there, and well before it when the
+        vehicle simulator is starved of CPU and its clock stalls. Ending the law there would brake
         the vehicle short of the radius, and the truth log would rightly say "not reached".
         """
         assert self.record.captured_t_s is not None
