@@ -16,8 +16,10 @@
   unchanged every ``command_timeout_s`` (0.5 s) up to ``command_retries`` (3) times, matching the
   ACK on command id and source (vehicle sysid, compid 1). ``command()`` is the blocking form and
   raises :class:`VehicleRejected` carrying the MAV_RESULT.
-* Loss: no HEARTBEAT for ``heartbeat_timeout_s`` (3 s, as MAVSDK) -> ``state`` LOST and
-  ``check_alive()`` raises :class:`VehicleLost`; a TCP EOF / reset (pymavlink would print "EOF on
+* Loss: nothing valid from the vehicle for ``heartbeat_timeout_s`` (3 s, MAVSDK's heartbeat
+  timeout) -> ``state`` LOST and ``check_alive()`` raises :class:`VehicleLost`. Any message counts,
+  not only HEARTBEAT: on a link losing 10 %, two 1 Hz HEARTBEATs in a row go missing about once a
+  minute per vehicle, while the 50 Hz telemetry shows the link alive; a TCP EOF / reset (pymavlink would print "EOF on
   TCP socket" and spin) closes the link and is LOST at once. A UDP vehicle whose HEARTBEAT comes
   back is CONNECTED again.
 
@@ -261,6 +263,8 @@ class VehicleClient:
         self.quirks: AutopilotQuirks | None = None
         self.connect_error: MavlinkError | None = None
         self.heartbeat: Heartbeat | None = None
+        self._heard_s = 0.0
+        """When the last valid message from the vehicle arrived (any type: the link is alive)."""
         self.position: LocalPosition | None = None
         self.landed_state: int | None = None
         self.prearm_ok: bool | None = None
@@ -443,6 +447,7 @@ class VehicleClient:
             self.counters["rx_non_finite"] += 1  # the law would turn it into a NaN setpoint
             return False
         self.counters["rx_messages"] += 1
+        self._heard_s = now
         if kind == "HEARTBEAT":
             self.heartbeat = Heartbeat(msg.autopilot, msg.type, msg.base_mode, msg.custom_mode,
                                        msg.system_status, now)
@@ -521,8 +526,8 @@ class VehicleClient:
             self._next_hb_s = now + self._hb_period_s
             self.send(messages.companion_heartbeat())
         if self.state is LinkState.CONNECTED and self.heartbeat is not None \
-                and now - self.heartbeat.received_s > self.heartbeat_timeout_s:
-            self._set_lost(f"no HEARTBEAT from vehicle {self.sysid} for {self.heartbeat_timeout_s:g} s")
+                and now - self._heard_s > self.heartbeat_timeout_s:
+            self._set_lost(f"no HEARTBEAT nor any other message from vehicle {self.sysid} for {self.heartbeat_timeout_s:g} s")
             log.warning("%s: %s", self.url.text, self.lost_reason)
         if self.sysid is None or self.state is LinkState.LOST:
             return

@@ -176,6 +176,22 @@ def test_no_heartbeat_for_the_timeout_means_lost_and_a_new_one_reconnects(rig) -
     _poll_until(client, lambda: client.connected, "reconnected")
 
 
+def test_a_vehicle_whose_telemetry_keeps_coming_is_not_lost_for_missing_heartbeats(rig) -> None:  # noqa: ANN001
+    client, fake, clock = rig
+    fake.heartbeat()
+    _poll_until(client, lambda: client.connected, "connected")
+    # HEARTBEATs lost on a lossy link for 5 s, while telemetry arrives every 0.5 s
+    for k in range(10):
+        clock.t += 0.5
+        fake.send(mavlink.MAVLink_local_position_ned_message(1000 + k, float(k), 0.0, -3.0, 0.0, 0.0, 0.0))
+        _poll_until(client, lambda k=k: client.position is not None and client.position.time_boot_ms == 1000 + k, "position")
+        assert client.state is LinkState.CONNECTED, (k, client.lost_reason)
+    # then silence: lost once nothing at all came for the timeout
+    clock.t += 3.1
+    client.poll()
+    assert client.state is LinkState.LOST and "any other message" in client.lost_reason
+
+
 def test_tcp_eof_is_vehicle_lost_not_an_endless_loop() -> None:
     server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     server.bind(("127.0.0.1", 0))
