@@ -95,6 +95,11 @@ class Autopilot:
         i = self.index
         return bool(self.dyn.pos_m[i, 2] >= ON_GROUND_D_M and self.dyn.vel_m_s[i, 2] > -0.05)
 
+    def fails_safe_without_setpoints(self) -> bool:
+        """In PX4 OFFBOARD a setpoint stream paused COM_OF_LOSS_T fails it safe to Hold (ArduPilot's
+        GUIDED only stops the vehicle after GUID_TIMEOUT)."""
+        return self.behaviour is Behaviour.EXTERNAL and not self.profile.guided_needs_takeoff
+
     def offboard_fresh(self, t_us: int) -> bool:
         return t_us - self.last_sp_us <= self.profile.offboard_loss_s(self.params) * 1e6
 

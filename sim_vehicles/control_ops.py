@@ -2,7 +2,9 @@
 
 `step` may have to wait for setpoints: it stays pending (the event loop keeps serving UDP)
 until every awaited vehicle has a fresh valid setpoint or its wall-clock timeout expires;
-later requests on that connection wait behind it.
+later requests on that connection wait behind it. ``await`` names vehicles to wait for always,
+``await_offboard`` vehicles to wait for while they are in PX4 OFFBOARD: a conductor stepping
+vehicles through bring-up must not let their clock outrun a slow companion's stream.
 """
 
 from __future__ import annotations
@@ -78,11 +80,16 @@ def _dispatch(srv: FleetServer, conn: Connection, req: dict[str, Any]) -> dict[s
         awaited = req.get("await", [])
         if not isinstance(awaited, list) or not all(isinstance(s, int) and s in srv.by_sysid for s in awaited):
             raise OpError("'await' must be a list of known sysids")
+        while_offboard = req.get("await_offboard", [])
+        if not isinstance(while_offboard, list) or not all(isinstance(s, int) and s in srv.by_sysid for s in while_offboard):
+            raise OpError("'await_offboard' must be a list of known sysids")
         timeout_s = _number(req, "timeout_s", 2.0)
         stamp_ms = req.get("await_stamp_ms")
         if stamp_ms is not None and (isinstance(stamp_ms, bool) or not isinstance(stamp_ms, int)):
             raise OpError("'await_stamp_ms' must be an integer (a time_boot_ms)")
-        srv._pending_step = (conn, {"dt_us": dt_us, "stamp_ms": stamp_ms}, time.monotonic() + max(0.0, timeout_s),
+        srv._pending_step = (conn, {"dt_us": dt_us, "stamp_ms": stamp_ms,
+                                    "offboard": [srv.by_sysid[s] for s in while_offboard]},
+                             time.monotonic() + max(0.0, timeout_s),
                              [srv.by_sysid[s] for s in awaited])
         _try_finish_step(srv)
         return None
@@ -93,6 +100,8 @@ def _try_finish_step(srv: FleetServer) -> bool:
     """Run the pending step if its setpoints are in (or it timed out); True when none is pending."""
     assert srv._pending_step is not None
     conn, req, deadline, indices = srv._pending_step
+    # await_offboard: those only while a pause of their setpoint stream would fail them safe
+    indices = indices + [i for i in req["offboard"] if srv.vehicles[i].ap.fails_safe_without_setpoints()]
     stamp_ms = req["stamp_ms"]
     if stamp_ms is None:
         missing = [i for i in indices if srv.vehicles[i].ap.setpoint_count <= srv._sp_marks[i]]

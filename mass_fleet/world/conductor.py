@@ -38,6 +38,9 @@ log = logging.getLogger("mass_fleet.world")
 CAPTURE_CONFIRM_S = 0.5
 """Realtime: how far the fleet flies on, by the vehicles' clock, after the world sees the capture
 (see World._capture_confirmed). The figures stop at the truth's own capture, so it never counts."""
+OFFBOARD_WAIT_S = 1.0
+"""Lockstep bring-up and landing: the longest one step waits for a companion's setpoint (wall
+seconds); a companion that stays silent longer is left to its vehicle's failsafe."""
 PRE_RELEASE_SPEEDUP = 4.0
 """Lockstep, before release and after the end: the vehicles' clock runs this many times faster than
 the wall clock while the companions bring their vehicles up or down. The companions' bring-up runs
@@ -154,13 +157,23 @@ class World:
                 waiting = {i: phases.get(i, AgentPhase.STARTING).label for i in range(1, self.n + 1) if phases.get(i) != AgentPhase.READY}
                 raise WorldError(f"agents not ready after {timeout_s:.0f} s: {waiting}")
             if self.clock == "lockstep":
-                vt, _ = self.control.step(self.period_us, [], 1.0)  # type: ignore[union-attr]
+                vt = self._step_companions_in_offboard()
                 self._publish(-1, -1.0, vt / 1e6, released=False)
                 next_step += self.period_s / PRE_RELEASE_SPEEDUP
                 time.sleep(max(0.0, next_step - time.monotonic()))  # pace the vehicles' clock
             else:
                 self._publish(-1, -1.0, 0.0, released=False)
                 self.watch.wait(lambda s: False, 0.1)
+
+    def _step_companions_in_offboard(self) -> int:
+        """Lockstep, before release and after the end: one step of the vehicles' clock, waiting for
+        a setpoint from every live companion whose vehicle is in OFFBOARD. The clock runs ahead of
+        the wall clock here (PRE_RELEASE_SPEEDUP); without the wait, a companion short of CPU for a
+        quarter of a second let its vehicle pass COM_OF_LOSS_T and fail safe in the climb."""
+        assert self.control is not None
+        alive = sorted(self.watch.alive_agents() & set(range(1, self.n + 1)))  # agent i flies sysid i
+        vt, _ = self.control.step(self.period_us, [], OFFBOARD_WAIT_S, await_offboard=alive)
+        return vt
 
     def release(self, spawn_to_start: list[tuple[float, float]]) -> float:
         """Lockstep: place every vehicle exactly at its start, step once; returns the release vehicle time."""
@@ -278,7 +291,7 @@ class World:
         k = self.record.ticks
         while self.watch.alive_agents() and time.monotonic() < deadline:
             if self.clock == "lockstep":
-                vt, _ = self.control.step(self.period_us, [], 1.0)  # type: ignore[union-attr]
+                vt = self._step_companions_in_offboard()
                 self._publish(k, k * self.period_s, vt / 1e6, released=True, finished=True)
                 time.sleep(self.period_s / PRE_RELEASE_SPEEDUP)
             else:

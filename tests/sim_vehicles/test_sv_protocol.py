@@ -304,6 +304,21 @@ def test_that_velocity_plus_feedforward_reproduces_the_double_integrator_exactly
     assert np.allclose([st["vn"], st["ve"], st["vd"]], v, atol=1e-6, rtol=0)
 
 
+def test_that_a_step_awaits_an_await_offboard_vehicle_only_while_it_is_in_offboard(sim: Harness) -> None:
+    # given a vehicle on the ground, not in OFFBOARD, that gets no setpoints
+    ctl = sim.ctl
+    # then a step does not wait for it
+    assert ctl.call("step", dt_us=10_000, timeout_s=5.0, await_offboard=[1])["late"] == []
+    # when it flies in OFFBOARD
+    airborne_offboard(sim)
+    # then a step without its setpoint waits for it (and says it was late)
+    assert ctl.call("step", dt_us=10_000, timeout_s=0.05, await_offboard=[1])["late"] == [1]
+    # and one with its setpoint does not
+    sim.c.setpoint(MASK_VEL_YAW)
+    assert ctl.call("step", dt_us=10_000, timeout_s=5.0, await_offboard=[1])["late"] == []
+    assert ctl.call("step", dt_us=1000, await_offboard=[42])["ok"] is False
+
+
 def test_that_the_control_channel_answers_errors_without_dying(sim: Harness) -> None:
     ctl = sim.ctl
     ctl.sock.sendall(b"{not json\n")
