@@ -77,23 +77,24 @@ def _dispatch(srv: FleetServer, conn: Connection, req: dict[str, Any]) -> dict[s
         dt_us = req.get("dt_us")
         if isinstance(dt_us, bool) or not isinstance(dt_us, int) or not 0 < dt_us <= MAX_STEP_US:
             raise OpError(f"'dt_us' must be an integer in 1..{MAX_STEP_US}")
-        awaited = req.get("await", [])
-        if not isinstance(awaited, list) or not all(isinstance(s, int) and s in srv.by_sysid for s in awaited):
-            raise OpError("'await' must be a list of known sysids")
-        while_offboard = req.get("await_offboard", [])
-        if not isinstance(while_offboard, list) or not all(isinstance(s, int) and s in srv.by_sysid for s in while_offboard):
-            raise OpError("'await_offboard' must be a list of known sysids")
+        awaited, while_offboard = _vehicle_indices(srv, req, "await"), _vehicle_indices(srv, req, "await_offboard")
         timeout_s = _number(req, "timeout_s", 2.0)
         stamp_ms = req.get("await_stamp_ms")
         if stamp_ms is not None and (isinstance(stamp_ms, bool) or not isinstance(stamp_ms, int)):
             raise OpError("'await_stamp_ms' must be an integer (a time_boot_ms)")
-        srv._pending_step = (conn, {"dt_us": dt_us, "stamp_ms": stamp_ms,
-                                    "offboard": [srv.by_sysid[s] for s in while_offboard]},
-                             time.monotonic() + max(0.0, timeout_s),
-                             [srv.by_sysid[s] for s in awaited])
+        srv._pending_step = (conn, {"dt_us": dt_us, "stamp_ms": stamp_ms, "offboard": while_offboard},
+                             time.monotonic() + max(0.0, timeout_s), awaited)
         _try_finish_step(srv)
         return None
     raise OpError(f"unknown op {op!r}")
+
+
+def _vehicle_indices(srv: FleetServer, req: dict[str, Any], key: str) -> list[int]:
+    """The vehicles (indices) a list of sysids under ``key`` names; refused unless all are known."""
+    sysids = req.get(key, [])
+    if not isinstance(sysids, list) or not all(isinstance(s, int) and s in srv.by_sysid for s in sysids):
+        raise OpError(f"'{key}' must be a list of known sysids")
+    return [srv.by_sysid[s] for s in sysids]
 
 
 def _try_finish_step(srv: FleetServer) -> bool:

@@ -19,9 +19,9 @@
 * Loss: nothing valid from the vehicle for ``heartbeat_timeout_s`` (3 s, MAVSDK's heartbeat
   timeout) -> ``state`` LOST and ``check_alive()`` raises :class:`VehicleLost`. Any message counts,
   not only HEARTBEAT: on a link losing 10 %, two 1 Hz HEARTBEATs in a row go missing about once a
-  minute per vehicle, while the 50 Hz telemetry shows the link alive; a TCP EOF / reset (pymavlink would print "EOF on
-  TCP socket" and spin) closes the link and is LOST at once. A UDP vehicle whose HEARTBEAT comes
-  back is CONNECTED again.
+  minute per vehicle, while the 50 Hz telemetry shows the link alive. A TCP EOF / reset (pymavlink
+  would print "EOF on TCP socket" and spin) closes the link and is LOST at once. A UDP vehicle
+  whose HEARTBEAT comes back is CONNECTED again.
 
 Signing: given ``signing_key`` (32 bytes), everything sent is MAVLink 2 signed and telemetry
 without a valid signature is dropped, except HEARTBEAT and RADIO_STATUS (:mod:`.signing`); the
