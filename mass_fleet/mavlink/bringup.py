@@ -97,7 +97,7 @@ class BringUpConfig:
     retry_period_s: float = 1.0
     """Period of retries after MAV_RESULT_TEMPORARILY_REJECTED (pre-arm, no position yet)."""
     connect_timeout_s: float = 10.0
-    configure_timeout_s: float = 5.0
+    configure_timeout_s: float = 10.0
     stream_timeout_s: float = 5.0
     offboard_timeout_s: float = 5.0
     wait_for_preflight: bool = True
@@ -326,6 +326,7 @@ class BringUp(_Machine):
         self._yaw = target.yaw_rad
         self._config_queue: list[Callable[[], PendingCommand | PendingParam]] = []
         self._config_current: PendingCommand | PendingParam | None = None
+        self._config_retry: Callable[[], PendingCommand | PendingParam] | None = None
         self._stream_first_s: float | None = None
         self._stream_count = 0
         self._next_report_s = 0.0
@@ -372,11 +373,19 @@ class BringUp(_Machine):
                     cur.value_or_raise()
             except VehicleLost:
                 raise
+            except LinkTimeout:
+                # unanswered, not refused: on a lossy link all of MAVSDK's sends can go missing;
+                # the same request again (they are idempotent), bounded by the phase timeout
+                assert self._config_retry is not None
+                self._config_queue.insert(0, self._config_retry)
+                what = cur.spec.name if isinstance(cur, PendingCommand) else cur.name
+                self._status(f"no answer to {what}; sending it again", now, retry=True)
             except MavlinkError as err:
                 raise self._fail(str(err), getattr(err, "result", None), err) from err
             self._config_current = None
         if self._config_queue:
-            self._config_current = self._config_queue.pop(0)()
+            self._config_retry = self._config_queue.pop(0)
+            self._config_current = self._config_retry()
             return
         self._enter(Phase.PREFLIGHT, now, "waiting for the vehicle's pre-arm checks (position estimate)")
         self._next_report_s = now + self.config.status_period_s
