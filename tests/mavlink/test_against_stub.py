@@ -88,6 +88,37 @@ def test_px4_bring_up_stream_and_shutdown_realtime(start_stub) -> None:  # noqa:
         client.close()
 
 
+def test_a_setup_request_whose_acks_are_all_lost_is_sent_again_and_the_bring_up_goes_on(start_stub) -> None:  # noqa: ANN001
+    port = free_udp_port()
+    client = VehicleClient(f"udpin://127.0.0.1:{port}")
+    stub = start_stub(port)
+    # given a link that loses the vehicle's first four COMMAND_ACKs (every answer to MAVSDK's four
+    # sends of the first setup command, as a 10 % lossy radio link now and then does)
+    receive, lost = client._receive_datagram, []
+
+    def lossy_receive():  # noqa: ANN202
+        while True:
+            data, sender = receive()
+            is_ack = data is not None and len(data) > 9 and data[0] == 0xFD and data[7] | data[8] << 8 | data[9] << 16 == 77
+            if not (is_ack and len(lost) < 4):
+                return data, sender
+            lost.append(data)
+
+    client._receive_datagram = lossy_receive  # type: ignore[method-assign]
+    lines: list[Status] = []
+    try:
+        # when it brings the vehicle up
+        m = bring_up(client, Target(altitude_m=2.0, north_m=0.0, east_m=0.0),
+                     config=BringUpConfig(position_rate_hz=50.0), on_status=lines.append)
+        # then the unanswered request went again, and the bring-up finished
+        assert len(lost) == 4
+        assert any("no answer to" in s.text and s.phase is Phase.CONFIGURE for s in lines), [s.text for s in lines]
+        assert m.history == PX4_BRINGUP
+        assert stub.state(1)["armed"]
+    finally:
+        client.close()
+
+
 def test_offboard_without_setpoints_is_rejected_with_result_1(start_stub) -> None:  # noqa: ANN001
     port = free_udp_port()
     client = VehicleClient(f"udpin://127.0.0.1:{port}")
