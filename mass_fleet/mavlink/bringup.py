@@ -85,7 +85,8 @@ class BringUpConfig:
     """PX4: stream zero-velocity setpoints this long before asking for OFFBOARD ..."""
     min_stream_rate_hz: float = 10.0
     """... at no less than this rate (counted setpoints / elapsed time)."""
-    climb_speed_m_s: float = 1.0
+    climb_speed_m_s: float = 1.5
+    """PX4's MPC_TKO_SPEED default: the speed its own takeoff climbs at."""
     goto_speed_m_s: float = 2.0
     kp_xy_per_s: float = 1.0
     kp_z_per_s: float = 1.0

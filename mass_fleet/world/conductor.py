@@ -159,11 +159,19 @@ class World:
             if self.clock == "lockstep":
                 vt = self._step_companions_in_offboard()
                 self._publish(-1, -1.0, vt / 1e6, released=False)
-                next_step += self.period_s / PRE_RELEASE_SPEEDUP
-                time.sleep(max(0.0, next_step - time.monotonic()))  # pace the vehicles' clock
+                next_step = self._pace(next_step)
             else:
                 self._publish(-1, -1.0, 0.0, released=False)
                 self.watch.wait(lambda s: False, 0.1)
+
+    def _pace(self, next_step: float) -> float:
+        """Lockstep, before release and after the end: hold the vehicles' clock to PRE_RELEASE_SPEEDUP
+        times the wall clock, by deadline (the step's own work counts); returns the next deadline.
+        A step that waited long for a companion is not made up for with a burst of unpaced ones."""
+        now = time.monotonic()
+        next_step = max(next_step + self.period_s / PRE_RELEASE_SPEEDUP, now - self.period_s / PRE_RELEASE_SPEEDUP)
+        time.sleep(max(0.0, next_step - now))
+        return next_step
 
     def _step_companions_in_offboard(self) -> int:
         """Lockstep, before release and after the end: one step of the vehicles' clock, waiting for
@@ -289,11 +297,12 @@ class World:
         """After the end: keep the clock going while the companions land, until they are gone."""
         deadline = time.monotonic() + timeout_s
         k = self.record.ticks
+        next_step = time.monotonic()
         while self.watch.alive_agents() and time.monotonic() < deadline:
             if self.clock == "lockstep":
                 vt = self._step_companions_in_offboard()
                 self._publish(k, k * self.period_s, vt / 1e6, released=True, finished=True)
-                time.sleep(self.period_s / PRE_RELEASE_SPEEDUP)
+                next_step = self._pace(next_step)
             else:
                 self._publish(k, k * self.period_s, 0.0, released=True, finished=True)
                 self.watch.wait(lambda s: not s.alive_agents(), 0.1)
