@@ -119,8 +119,8 @@ class AgentNode:
                                         scenario.source.range_beacon, scenario.fleet.sensing_range_m)
         self.wakeup = _Wakeup()
         leader = None if self.i == 1 or 1 in self.slots else 1
-        # the loop sleeps on the wake-up pipe only for ticks and liveliness; neighbour states are
-        # waited for on the bus's condition, so they need not wake it
+        # the loop sleeps on the wake-up pipe only for ticks and truth; neighbour states are waited
+        # for on the bus's condition, so they need not wake it
         self.bus = bus.agent_endpoint(fleet, self.i, self.slots, leader_id=leader, on_update=self.wakeup.poke,
                                       hook_on_states=False)
         self.client = VehicleClient(config.vehicle_url, tlog=config.tlog, signing_key=config.signing_key,
@@ -129,8 +129,6 @@ class AgentNode:
             self.client.setpoint_stamp_ms = lambda: 0
         self.selector = selectors.DefaultSelector()
         self.selector.register(self.wakeup.r, selectors.EVENT_READ)
-        self.bus_selector = selectors.DefaultSelector()
-        self.bus_selector.register(self.wakeup.r, selectors.EVENT_READ)
         self._mav_registered = False
         self.phase = AgentPhase.STARTING
         self._last_status = 0.0
@@ -159,12 +157,8 @@ class AgentNode:
         self.bus.publish_status(int(phase), text[:200])
         self._last_status = time.monotonic()
 
-    def _wait(self, until: Callable[[], bool], timeout_s: float, what: str, watch_vehicle: bool = True) -> None:
-        """Serve the MAVLink socket and the bus until ``until()`` holds; raise after ``timeout_s``.
-
-        ``watch_vehicle=False`` sleeps on the bus alone (the socket is still read on each wake-up):
-        for a wait that telemetry cannot end, so that its arrival does not wake the loop for nothing.
-        """
+    def _wait(self, until: Callable[[], bool], timeout_s: float, what: str) -> None:
+        """Serve the MAVLink socket and the bus until ``until()`` holds; raise after ``timeout_s``."""
         deadline = time.monotonic() + timeout_s
         while True:
             self.client.poll()
@@ -174,14 +168,14 @@ class AgentNode:
             left = deadline - time.monotonic()
             if left <= 0:
                 raise AgentError(f"agent {self.i}: timed out after {timeout_s:.1f} s waiting for {what}")
-            self._select(min(left, 0.1), watch_vehicle)
+            self._select(min(left, 0.1))
 
-    def _select(self, timeout_s: float, watch_vehicle: bool = True) -> None:
+    def _select(self, timeout_s: float) -> None:
         fd = self.client.fileno()
         if fd >= 0 and not self._mav_registered:
             self.selector.register(fd, selectors.EVENT_READ)
             self._mav_registered = True
-        for key, _ in (self.selector if watch_vehicle else self.bus_selector).select(timeout_s):
+        for key, _ in self.selector.select(timeout_s):
             if key.fd == self.wakeup.r:
                 self.wakeup.drain()
 
@@ -385,14 +379,12 @@ class AgentNode:
                        self.cfg.neighbour_timeout_s * 5, f"telemetry and truth of tick {k}")
             self.timing["inputs"] += time.monotonic() - t_wait
             self._control(tick.t_s, k, stamp_ms)
-            # the vehicles send tick k+1's telemetry before the world publishes the tick
             self._wait(lambda: (t := self.bus.latest_tick()) is not None and (t.tick > k or t.finished),
-                       self.cfg.neighbour_timeout_s * 5, f"tick {k + 1}", watch_vehicle=False)
+                       self.cfg.neighbour_timeout_s * 5, f"tick {k + 1}")
             tick = self.bus.latest_tick()  # type: ignore[assignment]
 
     def run_realtime(self, first: ClockTick) -> None:
         release = time.monotonic() - first.t_s
-        self.bus.hook_on_world = False  # flying on deadlines: the world's data is read, not waited for
         period = self.params.period_s
         k = max(0, int(first.t_s / period))  # a restarted companion joins at the fleet's current tick
         while True:
@@ -449,7 +441,7 @@ class AgentNode:
             log.info("agent %d: mavlink counters %s", self.i, json.dumps(dict(sorted(self.client.counters.items()))))
 
     def close(self) -> None:
-        for closer in (self.bus.close, self.client.close, self.selector.close, self.bus_selector.close, self.wakeup.close):
+        for closer in (self.bus.close, self.client.close, self.selector.close, self.wakeup.close):
             try:
                 closer()
             except Exception:  # noqa: BLE001 - closing must never raise

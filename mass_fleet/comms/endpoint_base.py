@@ -55,8 +55,6 @@ class _Endpoint:
         self._counters: Counter[str] = Counter()
         self._handles: list[Handle] = []
         self._closed = False
-        self._waiting = 0
-        """Threads inside :meth:`_wait` (callbacks that cannot satisfy a waiter may skip the notify)."""
 
     @property
     def counters(self) -> dict[str, int]:
@@ -88,12 +86,10 @@ class _Endpoint:
             return None
         return message
 
-    def _changed(self, hook: bool = True, wake: bool = True) -> None:
-        """Wake waiters (unless ``wake`` is False), then the hook (outside the lock, so it may call
-        back into us)."""
-        if wake:
-            with self._cond:
-                self._cond.notify_all()
+    def _changed(self, hook: bool = True) -> None:
+        """Wake waiters, then the hook (outside the lock, so it may call back into us)."""
+        with self._cond:
+            self._cond.notify_all()
         if hook and self._on_update is not None:
             try:
                 self._on_update()
@@ -114,11 +110,7 @@ class _Endpoint:
 
     def _wait(self, ready: Callable[[], bool], timeout_s: float) -> bool:
         with self._cond:
-            self._waiting += 1
-            try:
-                self._cond.wait_for(lambda: self._closed or ready(), timeout=max(0.0, timeout_s))
-            finally:
-                self._waiting -= 1
+            self._cond.wait_for(lambda: self._closed or ready(), timeout=max(0.0, timeout_s))
             return not self._closed and ready()
 
     def close(self) -> None:

@@ -48,18 +48,11 @@ class AgentEndpoint(_Endpoint):
         clock: Clock = time.monotonic,
         on_update: OnUpdate | None = None,
         hook_on_states: bool = True,
-        hook_on_world: bool = True,
     ) -> None:
         super().__init__(transport, fleet, clock, on_update)
         self._hook_on_states = hook_on_states
-        """False: ``on_update`` skips neighbour states (a lockstep companion waits for them on the
-        condition, so waking its loop for each one is waste)."""
-        self.hook_on_world = hook_on_world
-        """False: ``on_update`` skips truth and ticks too (a flying realtime companion reads them on
-        its own deadlines; settable at any time). True: a truth ahead of the newest tick skips it,
-        as the tick that follows fires it."""
-        self._barrier: int | None = None
-        """The tick :meth:`wait_neighbours_at` waits for: a state that leaves it unmet wakes nobody."""
+        """False: ``on_update`` fires for truth, ticks and liveliness only (a lockstep companion
+        waits for neighbour states on the condition, so waking its loop for each one is waste)."""
         self.agent_id = validate_agent_id(agent_id)
         self.neighbours = frozenset(validate_agent_id(j) for j in neighbours)
         if self.agent_id in self.neighbours:
@@ -147,19 +140,14 @@ class AgentEndpoint(_Endpoint):
         means all present. A neighbour whose token disappears stops being waited for at once.
         """
 
+        def missing() -> frozenset[int]:
+            return frozenset(
+                j for j in self.neighbours if (r := self._states.get(j)) is None or r.state.tick < tick
+            )
+
+        self._wait(lambda: not (missing() & self._alive), timeout_s)
         with self._cond:
-            self._barrier = tick
-            try:
-                self._wait(lambda: self._barrier_met(tick), timeout_s)
-            finally:
-                self._barrier = None
-            return self._missing_at(tick)
-
-    def _missing_at(self, tick: int) -> frozenset[int]:
-        return frozenset(j for j in self.neighbours if (r := self._states.get(j)) is None or r.state.tick < tick)
-
-    def _barrier_met(self, tick: int) -> bool:
-        return not (self._missing_at(tick) & self._alive)
+            return missing()
 
     # ------------------------------------------------------------ callbacks (transport threads)
 
@@ -176,10 +164,7 @@ class AgentEndpoint(_Endpoint):
                 return
             self._states[key_id] = Received(state, self._clock())
             self._counters["accepted"] += 1
-            # While the lockstep barrier is the only waiter, a state that leaves it unmet wakes
-            # nobody: each wake-up costs the waiting loop two thread switches, six times a tick.
-            wake = self._barrier is None or self._waiting > 1 or self._barrier_met(self._barrier)
-        self._changed(hook=self._hook_on_states, wake=wake)
+        self._changed(hook=self._hook_on_states)
 
     def _on_alive(self, key_id: int, _key: str, alive: bool) -> None:
         if key_id in self.neighbours:  # the moment a neighbour's liveliness token comes or goes
@@ -205,8 +190,7 @@ class AgentEndpoint(_Endpoint):
                 return
             self._truth = truth
             self._counters["accepted"] += 1
-            hook = self.hook_on_world and (self._tick is None or self._tick.t_s >= truth.t_s)
-        self._changed(hook=hook)
+        self._changed()
 
     def _on_tick(self, _key: str, payload: bytes) -> None:
         try:
@@ -220,7 +204,7 @@ class AgentEndpoint(_Endpoint):
                 return
             self._tick = tick
             self._counters["accepted"] += 1
-        self._changed(hook=self.hook_on_world)
+        self._changed()
 
 
 class WorldEndpoint(_Endpoint):
