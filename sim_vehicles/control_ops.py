@@ -4,7 +4,9 @@
 until every awaited vehicle has a fresh valid setpoint or its wall-clock timeout expires;
 later requests on that connection wait behind it. ``await`` names vehicles to wait for always,
 ``await_offboard`` vehicles to wait for while they are in PX4 OFFBOARD: a conductor stepping
-vehicles through bring-up must not let their clock outrun a slow companion's stream.
+vehicles through bring-up must not let their clock outrun a slow companion's stream. With
+``offboard_slack_us`` those are waited for only when the step would leave their newest setpoint
+older than that (vehicle time), so a stream that keeps up never holds the clock back.
 """
 
 from __future__ import annotations
@@ -82,8 +84,11 @@ def _dispatch(srv: FleetServer, conn: Connection, req: dict[str, Any]) -> dict[s
         stamp_ms = req.get("await_stamp_ms")
         if stamp_ms is not None and (isinstance(stamp_ms, bool) or not isinstance(stamp_ms, int)):
             raise OpError("'await_stamp_ms' must be an integer (a time_boot_ms)")
-        srv._pending_step = (conn, {"dt_us": dt_us, "stamp_ms": stamp_ms, "offboard": while_offboard},
-                             time.monotonic() + max(0.0, timeout_s), awaited)
+        slack_us = req.get("offboard_slack_us", 0)
+        if isinstance(slack_us, bool) or not isinstance(slack_us, int) or slack_us < 0:
+            raise OpError("'offboard_slack_us' must be an integer >= 0")
+        srv._pending_step = (conn, {"dt_us": dt_us, "stamp_ms": stamp_ms, "offboard": while_offboard,
+                                    "offboard_slack_us": slack_us}, time.monotonic() + max(0.0, timeout_s), awaited)
         _try_finish_step(srv)
         return None
     raise OpError(f"unknown op {op!r}")
@@ -101,8 +106,11 @@ def _try_finish_step(srv: FleetServer) -> bool:
     """Run the pending step if its setpoints are in (or it timed out); True when none is pending."""
     assert srv._pending_step is not None
     conn, req, deadline, indices = srv._pending_step
-    # await_offboard: those only while a pause of their setpoint stream would fail them safe
-    indices = indices + [i for i in req["offboard"] if srv.vehicles[i].ap.fails_safe_without_setpoints()]
+    # await_offboard: those only while a pause of their setpoint stream would fail them safe, and
+    # (with a slack) only once the step would leave their newest setpoint older than the slack
+    after_us, slack_us = srv.t_us + req["dt_us"], req["offboard_slack_us"]
+    indices = indices + [i for i in req["offboard"] if (ap := srv.vehicles[i].ap).fails_safe_without_setpoints()
+                         and (slack_us == 0 or after_us - ap.last_sp_us > slack_us)]
     stamp_ms = req["stamp_ms"]
     if stamp_ms is None:
         missing = [i for i in indices if srv.vehicles[i].ap.setpoint_count <= srv._sp_marks[i]]

@@ -41,6 +41,10 @@ CAPTURE_CONFIRM_S = 0.5
 OFFBOARD_WAIT_S = 1.0
 """Lockstep bring-up and landing: the longest one step waits for a companion's setpoint (wall
 seconds); a companion that stays silent longer is left to its vehicle's failsafe."""
+OFFBOARD_SLACK_S = 0.25
+"""Lockstep bring-up and landing: a step waits for a companion in OFFBOARD only once its newest
+setpoint would be older than this (vehicle seconds; PX4's COM_OF_LOSS_T is 1 s). Waiting for a
+setpoint every step held the climb to about the flight's own speed instead of PRE_RELEASE_SPEEDUP."""
 PRE_RELEASE_SPEEDUP = 4.0
 """Lockstep, before release and after the end: the vehicles' clock runs this many times faster than
 the wall clock while the companions bring their vehicles up or down. The companions' bring-up runs
@@ -175,12 +179,14 @@ class World:
 
     def _step_companions_in_offboard(self) -> int:
         """Lockstep, before release and after the end: one step of the vehicles' clock, waiting for
-        a setpoint from every live companion whose vehicle is in OFFBOARD. The clock runs ahead of
-        the wall clock here (PRE_RELEASE_SPEEDUP); without the wait, a companion short of CPU for a
-        quarter of a second let its vehicle pass COM_OF_LOSS_T and fail safe in the climb."""
+        a setpoint from every live companion whose vehicle is in OFFBOARD and whose newest setpoint
+        would otherwise be older than OFFBOARD_SLACK_S. The clock runs ahead of the wall clock here
+        (PRE_RELEASE_SPEEDUP); without the wait, a companion short of CPU for a quarter of a second
+        let its vehicle pass COM_OF_LOSS_T and fail safe in the climb."""
         assert self.control is not None
         alive = sorted(self.watch.alive_agents() & set(range(1, self.n + 1)))  # agent i flies sysid i
-        vt, _ = self.control.step(self.period_us, [], OFFBOARD_WAIT_S, await_offboard=alive)
+        vt, _ = self.control.step(self.period_us, [], OFFBOARD_WAIT_S, await_offboard=alive,
+                                  offboard_slack_us=int(OFFBOARD_SLACK_S * 1e6))
         return vt
 
     def release(self, spawn_to_start: list[tuple[float, float]]) -> float:

@@ -44,15 +44,18 @@ class VehicleControl:
         return answer
 
     def step(self, dt_us: int, await_sysids: list[int], timeout_s: float, stamp_ms: int | None = None,
-             await_offboard: list[int] | None = None) -> tuple[int, list[int]]:
+             await_offboard: list[int] | None = None, offboard_slack_us: int = 0) -> tuple[int, list[int]]:
         """Advance the vehicles by ``dt_us`` once the awaited ones have a fresh setpoint; (time_us, late).
 
         With ``stamp_ms`` only setpoints stamped with that time_boot_ms (this tick's) or later count.
-        ``await_offboard`` vehicles are awaited only while in PX4 OFFBOARD (bring-up and landing).
+        ``await_offboard`` vehicles are awaited only while in PX4 OFFBOARD (bring-up and landing),
+        and with ``offboard_slack_us`` only once their newest setpoint would be older than that.
         """
         extra: dict[str, Any] = {"await": await_sysids}
         if await_offboard:
             extra["await_offboard"] = await_offboard
+            if offboard_slack_us:
+                extra["offboard_slack_us"] = int(offboard_slack_us)
         if stamp_ms is not None:
             extra["await_stamp_ms"] = int(stamp_ms)
         answer = self.request("step", dt_us=dt_us, timeout_s=timeout_s, **extra)

@@ -319,6 +319,20 @@ def test_that_a_step_awaits_an_await_offboard_vehicle_only_while_it_is_in_offboa
     assert ctl.call("step", dt_us=1000, await_offboard=[42])["ok"] is False
 
 
+def test_that_with_a_slack_a_step_awaits_an_offboard_vehicle_only_once_its_setpoint_is_that_old(sim: Harness) -> None:
+    # given a vehicle flying in OFFBOARD whose newest setpoint is 10 ms old (one step ago)
+    ctl = sim.ctl
+    airborne_offboard(sim)
+    sim.c.setpoint(MASK_VEL_YAW)
+    assert ctl.call("step", dt_us=10_000, timeout_s=5.0, await_offboard=[1])["late"] == []
+    # when it is stepped on with a 35 ms slack and no new setpoint
+    late = [ctl.call("step", dt_us=10_000, timeout_s=0.05, await_offboard=[1], offboard_slack_us=35_000)["late"]
+            for _ in range(3)]
+    # then the steps that leave it 20 and 30 ms old do not wait; the one leaving it 40 ms old does
+    assert late == [[], [], [1]]
+    assert ctl.call("step", dt_us=10_000, await_offboard=[1], offboard_slack_us=-1)["ok"] is False
+
+
 def test_that_the_control_channel_answers_errors_without_dying(sim: Harness) -> None:
     ctl = sim.ctl
     ctl.sock.sendall(b"{not json\n")
