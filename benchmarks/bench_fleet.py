@@ -1,7 +1,7 @@
 """The fleet's speed: lockstep real-time factor, per-companion latency, CPU and memory.
 
     ./dev python benchmarks/bench_fleet.py [--scenario scenarios/static.yaml] [--duration 20]
-        [--clock lockstep|realtime] [--set KEY=VALUE ...]
+        [--clock lockstep|realtime] [--set KEY=VALUE ...] [--rt-priority N]
 
 Runs `mass-fleet up` once and prints, from its world.json and the companions' logs: the real-time
 factor (sim seconds per wall second; 1.0 = real time) beside the in-process simulator's on the
@@ -66,6 +66,8 @@ def main() -> None:
     ap.add_argument("--clock", default="lockstep", choices=["lockstep", "realtime"])
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a scenario override, as for mass-fleet up (e.g. run.control_rate_hz=50)")
+    ap.add_argument("--rt-priority", type=int, default=0,
+                    help="the companions' SCHED_FIFO priority in realtime flight (up --rt-priority; 0 = off)")
     args = ap.parse_args()
     sys.path.insert(0, str(REPO))
     from mass_fleet.config import load_scenario
@@ -84,6 +86,7 @@ def main() -> None:
     sampler.start()
     t0 = time.perf_counter()
     done = subprocess.run([sys.executable, "-m", "mass_fleet", "up", args.scenario, "--clock", args.clock, "--out", str(out),
+                           *(["--rt-priority", str(args.rt_priority)] if args.rt_priority else []),
                            *[x for o in overrides for x in ("--set", o)]], check=False, capture_output=True, text=True, cwd=REPO)
     total = time.perf_counter() - t0
     stop.set()

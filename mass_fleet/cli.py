@@ -42,6 +42,11 @@ set_option = click.option(
     "--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE",
     help="Override a scenario value, e.g. --set control.shrink.zeta=1.0 (repeatable).",
 )
+rt_priority_option = click.option(
+    "--rt-priority", type=click.IntRange(0, 99), default=0, show_default=True,
+    help="Fly the realtime control loop SCHED_FIFO at this priority, as a companion computer would "
+         "(needs root or CAP_SYS_NICE; 0 = normal scheduling).",
+)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -149,13 +154,14 @@ def sweep(scenario_file: Path, seeds: int, overrides: tuple[str, ...], out_dir: 
                    "machine) instead of one inside this process.")
 @click.option("--restart-agents", type=click.IntRange(min=0), default=0, show_default=True,
               help="Start a companion that dies in flight again, up to this many times (it re-joins the fleet).")
+@rt_priority_option
 @set_option
 @click.option("--echo", is_flag=True, help="Also print every process's log lines, prefixed with its name.")
 @click.option("--secrets", "secrets_dir", type=click.Path(path_type=Path), default=None,
               help="Fleet secrets (mass-fleet keygen): signed MAVLink, authenticated Zenoh with access control.")
 @_friendly_errors
 def up(scenario_file: Path, clock: str, out_dir: Path | None, vehicles: str, zenoh_router: str | None,
-       restart_agents: int, overrides: tuple[str, ...], echo: bool, secrets_dir: Path | None) -> None:
+       restart_agents: int, rt_priority: int, overrides: tuple[str, ...], echo: bool, secrets_dir: Path | None) -> None:
     """Bring the whole fleet up on this machine: vehicles, world, one companion per agent."""
     import time
 
@@ -168,7 +174,7 @@ def up(scenario_file: Path, clock: str, out_dir: Path | None, vehicles: str, zen
     scenario = load_scenario(scenario_file, overrides)
     out_dir = out_dir or Path("runs") / f"{scenario.name}-{clock}-{time.strftime('%Y%m%d-%H%M%S')}"
     options = FleetOptions(echo=echo, vehicles=vehicles, zenoh_router=zenoh_router,  # type: ignore[arg-type]
-                           restart_agents=restart_agents)
+                           restart_agents=restart_agents, rt_priority=rt_priority)
     outcome = run_fleet(scenario_file, overrides, clock, out_dir, options=options,  # type: ignore[arg-type]
                         secrets_dir=secrets_dir)
     try:
@@ -275,13 +281,14 @@ def keygen(directory: Path, agent_count: int, force: bool) -> None:
 @click.option("--tlog", type=click.Path(path_type=Path), default=None, help="Also log the vehicle link to this .tlog file.")
 @click.option("--preflight-timeout", "preflight_timeout_s", type=click.FloatRange(min=1.0), default=90.0, show_default=True,
               help="Seconds to wait for the autopilot's pre-arm checks (position estimate) before giving up.")
+@rt_priority_option
 @set_option
 @secrets_option
 @click.option("--log-level", default="info", show_default=True)
 @_friendly_errors
 def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_endpoint: str, fleet: str | None,
-          clock: str, spawn: str | None, tlog: Path | None, preflight_timeout_s: float, overrides: tuple[str, ...], secrets_dir: Path | None,
-          log_level: str) -> None:
+          clock: str, spawn: str | None, tlog: Path | None, preflight_timeout_s: float, rt_priority: int,
+          overrides: tuple[str, ...], secrets_dir: Path | None, log_level: str) -> None:
     """One agent's companion process: bring the vehicle up, fly the law with the neighbours, land."""
     from mass_fleet.agent.node import AgentConfig, AgentNode
     from mass_fleet.comms.zenoh_bus import ZenohBus
@@ -303,7 +310,8 @@ def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_end
     config = AgentConfig(agent_id, vehicle_url or default_url, clock,  # type: ignore[arg-type]
                          _spawn(spawn) or (float(origin[0]), float(origin[1])),
                          start_m=(float(start[0]), float(start[1])), tlog=tlog, preflight_timeout_s=preflight_timeout_s,
-                         signing_key=key.key if key else None, signing_timestamp=key.timestamp if key else 0)
+                         signing_key=key.key if key else None, signing_timestamp=key.timestamp if key else 0,
+                         rt_priority=rt_priority)
     auth = secrets.agent_credentials(agent_id) if secrets else None
     with ZenohBus.open(client_endpoint(zenoh_endpoint, auth, loopback_only=False)) as bus:
         node = AgentNode(scenario, config, bus, fleet or scenario.name)

@@ -26,6 +26,7 @@ import numpy as np
 
 from mass_fleet.agent.neighbours import neighbour_data
 from mass_fleet.agent.phase import AgentPhase
+from mass_fleet.agent.scheduling import enter_fifo, leave_fifo
 from mass_fleet.agent.sensor import SimulatedSensors
 from mass_fleet.comms.bus import Bus
 from mass_fleet.comms.messages import AgentState, ClockTick
@@ -100,6 +101,8 @@ class AgentConfig:
     signing_key: bytes | None = None
     """MAVLink 2 signing key for the vehicle link (None: unsigned, as MAVSDK)."""
     signing_timestamp: int = 0
+    rt_priority: int = 0
+    """SCHED_FIFO priority of the control thread while it flies in realtime (0: normal scheduling)."""
 
 
 class AgentNode:
@@ -384,6 +387,16 @@ class AgentNode:
             tick = self.bus.latest_tick()  # type: ignore[assignment]
 
     def run_realtime(self, first: ClockTick) -> None:
+        if self.cfg.rt_priority:
+            refused = enter_fifo(self.cfg.rt_priority)
+            if refused:
+                log.warning("agent %d: %s", self.i, refused)
+        try:
+            self._fly_realtime(first)
+        finally:
+            leave_fifo()
+
+    def _fly_realtime(self, first: ClockTick) -> None:
         release = time.monotonic() - first.t_s
         period = self.params.period_s
         k = max(0, int(first.t_s / period))  # a restarted companion joins at the fleet's current tick

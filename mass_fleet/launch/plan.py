@@ -49,6 +49,8 @@ class FleetPlan:
     """Profile of the built-in stubs (``fleet.vehicles.autopilot``)."""
     secrets_dir: Path | None = None
     """Fleet secrets (mass-fleet keygen): signed MAVLink and authenticated Zenoh; None = neither."""
+    rt_priority: int = 0
+    """The companions' SCHED_FIFO priority in realtime flight (0: normal scheduling)."""
 
     def vehicle_url(self, agent_id: int) -> str:
         """The MAVLink URL agent ``agent_id`` (1-based) connects to."""
@@ -135,5 +137,6 @@ class FleetCommands:
             "--vehicle", plan.vehicle_url(agent_id), "--clock", plan.clock,
             f"--spawn={_pair(plan.spawns_m[agent_id - 1])}",
             *(["--tlog", str(plan.agent_tlog(agent_id))] if plan.vehicles == "external" else []),
+            *(["--rt-priority", str(plan.rt_priority)] if plan.rt_priority else []),
             *_set_args(plan.overrides), *_secrets_args(plan),
         ]

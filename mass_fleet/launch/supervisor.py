@@ -80,6 +80,8 @@ class FleetOptions:
     """Use this outside Zenoh router (``mass-fleet router``) instead of one in this process."""
     restart_agents: int = 0
     """How many times a companion that dies after release is started again (it re-joins in flight)."""
+    rt_priority: int = 0
+    """The companions' SCHED_FIFO priority in realtime flight (``agent --rt-priority``; 0 = off)."""
     vehicle_loss_grace_s: float = 6.0
     """After sim-vehicles dies: how long the companions get to report the loss before the stop."""
 
@@ -270,7 +272,8 @@ class _FleetRun:
                                   self.agent_count, self.spawns, api_block.base, self.out_dir,
                                   vehicles=self.options.vehicles, external_urls=self.external_urls,
                                   stub_autopilot=self.stub_autopilot,
-                                  secrets_dir=self.secrets.directory.absolute() if self.secrets else None)
+                                  secrets_dir=self.secrets.directory.absolute() if self.secrets else None,
+                                  rt_priority=self.options.rt_priority)
             self._write_run_json()
             if self.options.vehicles == "stubs":
                 sim = await self._start("sim-vehicles", "sim-vehicles", self.commands.sim_vehicles(self.plan))

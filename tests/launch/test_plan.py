@@ -61,3 +61,9 @@ def test_that_the_world_gets_no_control_channel_without_stubs() -> None:
 def test_that_the_stubs_take_the_scenarios_autopilot_profile() -> None:
     argv = FleetCommands().sim_vehicles(_plan(stub_autopilot="ardupilot"))
     assert argv[argv.index("--autopilot") + 1] == "ardupilot"
+
+
+def test_that_a_realtime_priority_reaches_every_companion_and_only_when_asked() -> None:
+    assert "--rt-priority" not in FleetCommands().agent(_plan("realtime"), 1)
+    argv = FleetCommands().agent(_plan("realtime", rt_priority=20), 1)
+    assert argv[argv.index("--rt-priority") + 1] == "20"
