@@ -396,6 +396,11 @@ class _FleetRun:
         """A companion lost in flight: note it; start it again if allowed (it re-joins)."""
         agent_id = child.record.agent_id
         assert agent_id is not None and self.plan is not None
+        if self._world_exited():  # the run is over: it failed to land, and there is nothing to rejoin
+            last = next(reversed(child.last_lines()), "")
+            self.notes.append(f"{child.name} exited with code {child.record.exit_code} after the run, "
+                              f"while landing: {last}".rstrip(": "))
+            return
         self.died_in_flight.append(child.name)
         done = self.restarts.get(agent_id, 0)
         exited = f"{child.name} exited with code {child.record.exit_code} in flight"

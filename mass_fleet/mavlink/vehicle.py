@@ -128,6 +128,11 @@ class CommandAck:
     result_param2: int
 
 
+MODE_REQUESTS = frozenset({mav.MAV_CMD_DO_SET_MODE, mav.MAV_CMD_NAV_LAND, mav.MAV_CMD_NAV_TAKEOFF,
+                           mav.MAV_CMD_NAV_RETURN_TO_LAUNCH})
+"""Commands that change the flight mode: a new one stops the retries of any other still pending."""
+
+
 class PendingCommand:
     """A COMMAND_LONG in flight; ``done`` once ACKed (any result), timed out or the link was lost."""
 
@@ -621,6 +626,13 @@ class VehicleClient:
         old = self._commands.get(spec.command)
         if old is not None and not old.done:
             old.error = MavlinkError(f"{spec.name} superseded by a newer {spec.name}")
+        if spec.command in MODE_REQUESTS:
+            # A retry of an older mode request that lands after this one would undo it: over a
+            # lossy link a HOLD whose ACK was lost, retried after LAND was accepted, flew the
+            # vehicle back from LAND to HOLD. The newest mode request wins.
+            for command, p in self._commands.items():
+                if command in MODE_REQUESTS and command != spec.command and not p.done:
+                    p.error = MavlinkError(f"{p.spec.name} superseded by {spec.name}")
         p = PendingCommand(spec, target_component, self.clock())
         self._commands[spec.command] = p
         self._send_command(p, p.started_s)

@@ -140,6 +140,30 @@ def test_command_is_resent_unchanged_every_timeout_then_times_out_after_four_sen
     assert pending.done and isinstance(pending.error, LinkTimeout)
 
 
+def test_a_new_mode_request_stops_the_retries_of_an_older_one_whose_ack_was_lost(rig) -> None:  # noqa: ANN001
+    client, fake, clock = rig
+    fake.heartbeat()
+    _poll_until(client, lambda: client.connected, "connected")
+    # given a HOLD request (DO_SET_MODE) whose ACK never comes, and an arm request in flight
+    hold = client.start_command(messages.do_set_mode(4, 3, armed=True))
+    client.start_command(messages.arm())
+    assert [m.command for m in fake.receive("COMMAND_LONG", timeout=0.05)] == [176, 400]
+    # when LAND is requested (the HEARTBEAT showed HOLD, so the shutdown moved on)
+    land = client.start_command(messages.nav_land())
+    fake.send(mavlink.MAVLink_command_ack_message(21, 0, 0, 0, 7, 191))
+    _poll_until(client, lambda: land.done, "LAND ack")
+    # then HOLD is never sent again (its retry would fly the vehicle back out of LAND) and says why,
+    # while the arm request, not a mode change, is still retried
+    resent = []
+    for _ in range(4):
+        clock.t += 0.5
+        client.poll()
+        resent += [m.command for m in fake.receive("COMMAND_LONG", timeout=0.05)]
+    assert 176 not in resent and 400 in resent
+    assert hold.done and "superseded by MAV_CMD_NAV_LAND" in str(hold.error)
+    assert land.result == 0
+
+
 def test_ack_is_matched_on_command_and_source_and_rejections_carry_the_result(rig) -> None:  # noqa: ANN001
     client, fake, clock = rig
     fake.heartbeat()

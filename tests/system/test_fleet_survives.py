@@ -120,6 +120,10 @@ def test_that_external_px4_vehicles_are_flown_at_their_urls_over_a_lossy_jittery
         assert abs(o["leader_min_edge_distance_m"] - lead) <= 0.5 and abs(o["fleet_min_edge_distance_m"] - whole) <= 0.5, o
     lost = counts.dropped / (counts.dropped + counts.forwarded)
     assert 0.08 <= lost <= 0.12, counts
+    # and every companion landed its vehicle (a mode request retried after a newer one once flew a
+    # vehicle back from LAND to HOLD over this link, and its companion waited 60 s in vain)
+    exits = {p["name"]: p["exit_code"] for p in run_json(out)["processes"]}
+    assert exits == {"world": 0} | {f"agent-{i}": 0 for i in range(1, 5)}, exits
     # and no stub was the fleet's: the result is the companions' telemetry, each kept the link's tlog
     assert result["measured_from"] == "companion telemetry (states.csv)"
     tlogs = sorted((out / "tlogs").glob("agent-*.tlog"))
