@@ -393,7 +393,8 @@ class _FleetRun:
         return self.view is not None and bool(self.view.endpoint.snapshot())
 
     def _agent_died_in_flight(self, child: Child) -> None:
-        """A companion lost in flight: note it; start it again if allowed (it re-joins)."""
+        """A companion that exited non-zero after release. In flight: note it, and start it again if
+        allowed (it re-joins). After the world's end it failed to land: note that."""
         agent_id = child.record.agent_id
         assert agent_id is not None and self.plan is not None
         if self._world_exited():  # the run is over: it failed to land, and there is nothing to rejoin
