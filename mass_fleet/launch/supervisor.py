@@ -378,7 +378,7 @@ class _FleetRun:
         if role == "agent" and self.vehicles_lost_at is not None:
             return False  # its report of the lost vehicle is in its status and log
         if role == "agent" and code != 0 and self._released():
-            self._agent_died_in_flight(child)
+            self._agent_exited_after_release(child)
             return False
         if code != 0:
             self._finish("failed", child.name, f"{child.name} exited with code {code}", child.last_lines())
@@ -392,7 +392,7 @@ class _FleetRun:
         """Agents publish states only after the world's release."""
         return self.view is not None and bool(self.view.endpoint.snapshot())
 
-    def _agent_died_in_flight(self, child: Child) -> None:
+    def _agent_exited_after_release(self, child: Child) -> None:
         """A companion that exited non-zero after release. In flight: note it, and start it again if
         allowed (it re-joins). After the world's end it failed to land: note that."""
         agent_id = child.record.agent_id
