@@ -63,6 +63,8 @@ def _dispatch(srv: FleetServer, conn: Connection, req: dict[str, Any]) -> dict[s
         return {"ok": False, "error": req.get("error", "bad request")}
     if op == "state":
         return srv.state()
+    if op == "time":
+        return {"ok": True, "time_us": srv.t_us}
     if op == "shutdown":
         return {"ok": True, "time_us": srv.t_us}
     if op == "place":

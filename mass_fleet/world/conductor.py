@@ -73,8 +73,9 @@ class WorldRecord:
     ticks: int = 0
     end_t_s: float = 0.0
     captured_t_s: float | None = None
-    """When the world saw agent 1 inside the capture radius (lockstep: sim time; realtime: wall
-    seconds since release). A realtime run ends CAPTURE_CONFIRM_S later."""
+    """When the world saw agent 1 inside the capture radius, in seconds since release on the
+    vehicles' clock (realtime without a vehicle simulator: the wall clock's). A realtime run ends
+    CAPTURE_CONFIRM_S later."""
     end_vehicle_time_s: float | None = None
     """Realtime with a vehicle simulator: its clock when the run ended (the result's truth ends there)."""
     scale: list[tuple[float, float]] = field(default_factory=list)
@@ -142,7 +143,7 @@ class World:
 
     def _vehicle_time_s(self) -> float:
         assert self.control is not None
-        return self.control.state()["time_us"] / 1e6
+        return self.control.time_us() / 1e6
 
     def wait_until_ready(self, timeout_s: float) -> None:
         """Keep the clock going (at wall speed) until every agent holds at its start."""
@@ -251,12 +252,24 @@ class World:
         self.record.wall_s = time.monotonic() - t0
         self._publish(k, k * self.period_s, release_vehicle_time_s + k * self.period_us / 1e6, released=True, finished=True)
 
+    def _flight_time_s(self, release_vehicle_time_s: float, wall_s: float) -> float:
+        """Realtime: seconds since release on the vehicles' clock when a simulator runs them, else
+        the wall clock's. A simulator short of CPU falls behind the wall clock; truth moved on the
+        wall clock then ran ahead of the physics the result is measured in (the source of a run
+        0.4 s behind was 0.4 s further on, and the fleet 'arrived' 1.2 % early)."""
+        if self.control is None:
+            return wall_s
+        try:
+            return max(0.0, self._vehicle_time_s() - release_vehicle_time_s)
+        except VehicleControlError:  # the simulator is gone: the wall clock is all there is
+            return wall_s
+
     def run_realtime(self, release_vehicle_time_s: float) -> None:
         total = int(round(self.scenario.run.duration_s / self.period_s))
         start = time.monotonic()
         k = 0
         while k < total:
-            t_s = k * self.period_s
+            t_s = self._flight_time_s(release_vehicle_time_s, k * self.period_s)
             self._publish(k, t_s, release_vehicle_time_s + t_s, released=True)
             k += 1
             captured = self._captured(t_s, -1, 0.0)
@@ -264,7 +277,7 @@ class World:
             self.record.ticks, self.record.end_t_s = k, time.monotonic() - start
             self.record.wall_s = self.record.end_t_s
             if captured and self.scenario.run.stop_at_capture and self.record.captured_t_s is None:
-                self.record.end_reason, self.record.captured_t_s = "captured", self.record.end_t_s
+                self.record.end_reason, self.record.captured_t_s = "captured", t_s
             if self.record.captured_t_s is not None and self._capture_confirmed(release_vehicle_time_s, start):
                 break
             time.sleep(max(0.0, start + k * self.period_s - time.monotonic()))

@@ -67,6 +67,10 @@ class VehicleControl:
     def state(self) -> dict[str, Any]:
         return self.request("state")
 
+    def time_us(self) -> int:
+        """The vehicles' clock (sim microseconds since they booted)."""
+        return int(self.request("time")["time_us"])
+
     def close(self) -> None:
         try:
             self._file.close()

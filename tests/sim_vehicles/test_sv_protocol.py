@@ -333,6 +333,12 @@ def test_that_with_a_slack_a_step_awaits_an_offboard_vehicle_only_once_its_setpo
     assert ctl.call("step", dt_us=10_000, await_offboard=[1], offboard_slack_us=-1)["ok"] is False
 
 
+def test_that_the_time_op_answers_the_vehicles_clock_alone(sim: Harness) -> None:
+    ctl = sim.ctl
+    ctl.call("step", dt_us=12_000)
+    assert ctl.call("time") == {"ok": True, "time_us": ctl.call("state")["time_us"]}
+
+
 def test_that_the_control_channel_answers_errors_without_dying(sim: Harness) -> None:
     ctl = sim.ctl
     ctl.sock.sendall(b"{not json\n")
