@@ -36,8 +36,12 @@ from mass_fleet.world.vehicle_control import VehicleControl, VehicleControlError
 
 log = logging.getLogger("mass_fleet.world")
 CAPTURE_CONFIRM_S = 0.5
-"""Realtime: how far the fleet flies on, by the vehicles' clock, after the world sees the capture
-(see World._capture_confirmed). The figures stop at the truth's own capture, so it never counts."""
+"""Realtime: how far the fleet flies on, by the vehicles' clock, after the world sees the capture.
+The leader reports its telemetry propagated to the moment it publishes, so the world sees the
+capture a little before the vehicle is really there, and well before it when the vehicle simulator
+is starved of CPU and its clock stalls; ending the law there would brake the vehicle short of the
+radius, and the truth log would rightly say "not reached". The figures stop at the truth's own
+capture, so the extra flight never counts."""
 OFFBOARD_WAIT_S = 1.0
 """Lockstep bring-up and landing: the longest one step waits for a companion's setpoint (wall
 seconds); a companion that stays silent longer is left to its vehicle's failsafe."""
@@ -268,9 +272,12 @@ class World:
         total = int(round(self.scenario.run.duration_s / self.period_s))
         start = time.monotonic()
         k = 0
+        published_t_s = -1.0
         while k < total:
             t_s = self._flight_time_s(release_vehicle_time_s, k * self.period_s)
-            self._publish(k, t_s, release_vehicle_time_s + t_s, released=True)
+            if t_s > published_t_s:  # a stalled vehicle clock has no new truth to tell
+                self._publish(k, t_s, release_vehicle_time_s + t_s, released=True)
+                published_t_s = t_s
             k += 1
             captured = self._captured(t_s, -1, 0.0)
             self._log_states(t_s)
@@ -278,8 +285,8 @@ class World:
             self.record.wall_s = self.record.end_t_s
             if captured and self.scenario.run.stop_at_capture and self.record.captured_t_s is None:
                 self.record.end_reason, self.record.captured_t_s = "captured", t_s
-            if self.record.captured_t_s is not None and self._capture_confirmed(release_vehicle_time_s, start):
-                break
+            if self.record.captured_t_s is not None and t_s >= self.record.captured_t_s + CAPTURE_CONFIRM_S:
+                break  # flown on past the capture by the vehicles' clock (see CAPTURE_CONFIRM_S)
             time.sleep(max(0.0, start + k * self.period_s - time.monotonic()))
         else:
             if self.record.captured_t_s is None:
@@ -287,26 +294,10 @@ class World:
         self.record.ticks = k
         self.record.end_t_s = time.monotonic() - start
         self.record.wall_s = self.record.end_t_s
+        end_t_s = self._flight_time_s(release_vehicle_time_s, self.record.end_t_s)
         if self.control is not None:
-            self.record.end_vehicle_time_s = self._vehicle_time_s()
-        self._publish(k, k * self.period_s, release_vehicle_time_s + k * self.period_s, released=True, finished=True)
-
-    def _capture_confirmed(self, release_vehicle_time_s: float, start: float) -> bool:
-        """Realtime: has the fleet flown on CAPTURE_CONFIRM_S past the capture, by the vehicles' clock?
-
-        The leader reports its telemetry propagated to the moment it publishes, so the world sees
-        the capture a little before the vehicle is really there, and well before it when the
-        vehicle simulator is starved of CPU and its clock stalls. Ending the law there would brake
-        the vehicle short of the radius, and the truth log would rightly say "not reached".
-        """
-        assert self.record.captured_t_s is not None
-        until_s = self.record.captured_t_s + CAPTURE_CONFIRM_S
-        if self.control is None:  # external vehicles: their clock is the wall clock
-            return time.monotonic() - start >= until_s
-        try:
-            return self._vehicle_time_s() >= release_vehicle_time_s + until_s
-        except VehicleControlError:  # the simulator is gone: nothing more will fly
-            return True
+            self.record.end_vehicle_time_s = release_vehicle_time_s + end_t_s
+        self._publish(k, end_t_s, release_vehicle_time_s + end_t_s, released=True, finished=True)
 
     def _log_states(self, t_s: float) -> None:
         if self.states_log is not None:

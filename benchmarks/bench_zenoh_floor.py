@@ -1,0 +1,220 @@
+"""The floor under a companion's tick: what one lockstep exchange over Zenoh costs a Python process.
+
+    ./dev python benchmarks/bench_zenoh_floor.py [--rounds 3000] [--neighbours 3]
+
+A lockstep companion's tick receives the world's tick and truth and one state per neighbour, and
+publishes its own state. This measures exactly that exchange, and nothing else (no MAVLink, no
+law), in a subscriber process of its own, CPU counted by the kernel for the whole process (its
+Zenoh threads included):
+
+- ``bare``: raw zenoh-python callbacks that only count the samples, then one ``put``: the least
+  any Python companion on zenoh-python pays, our code or not (the baseline);
+- ``endpoint``: our :class:`~mass_fleet.comms.endpoints.AgentEndpoint` over
+  :class:`~mass_fleet.comms.zenoh_bus.ZenohBus`, decoding and checking every sample and waiting as
+  the companion does.
+
+Both receive the same encoded bytes from this process (a router and a client session on a free
+127.0.0.1 port, multicast scouting off), one round in flight at a time. It prints the CPU per
+round of each, their ratio, and what the baseline alone allows on this machine: the lockstep
+real-time factor of N companions at the scenario's rate, and the largest fleet held at 50 Hz, if
+the companions did nothing but this exchange and had every core to themselves.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+import zenoh
+
+from mass_fleet.comms import wire
+from mass_fleet.comms.keys import FleetKeys
+from mass_fleet.comms.messages import AgentState, ClockTick, Disc, Gaussian, WorldTruth
+from mass_fleet.comms.zenoh_config import (
+    client_endpoint,
+    free_tcp_endpoint,
+    router_config,
+)
+
+FLEET = "floor"
+ME = 1
+"""The measured companion is agent 1; its neighbours are 2 .. K + 1."""
+PERIOD_S = 0.01
+
+
+def round_payloads(n: int, neighbours: int) -> list[tuple[str, bytes]]:
+    """Round n's samples for the measured companion: tick, truth, one state per neighbour."""
+    keys = FleetKeys(FLEET)
+    t_s = n * PERIOD_S
+    truth = WorldTruth(t_s, (60.0, 0.0), (Gaussian(1.0, 20.0, 20.0),), tuple(Disc(30.0, 4.0 * i, 2.0) for i in range(4)))
+    out = [(keys.tick, wire.encode_tick(ClockTick(n, t_s, True, 10.0 + t_s))), (keys.truth, wire.encode_truth(truth))]
+    for j in range(2, neighbours + 2):
+        out.append((keys.state(j), wire.encode_state(state(j, n))))
+    return out
+
+
+def state(agent_id: int, n: int) -> AgentState:
+    return AgentState(agent_id=agent_id, seq=n, tick=n, t_s=n * PERIOD_S, pos_m=(1.0 * agent_id, 2.0), vel_m_s=(0.1, 0.2),
+                      psi=0.5, consensus_error=(0.0, 0.0), scale=1.0, phase=5)
+
+
+# ---------------------------------------------------------------------------- the measured process
+
+HELLO, HELLO_ACK = f"mass/{FLEET}/bench/hello", f"mass/{FLEET}/bench/hello_ack"
+"""Declared after the measured subscriptions: once the driver hears back, the router has them all."""
+
+
+def subscribe_bare(session: zenoh.Session, keys: list[str]) -> Callable[[int, int], float]:
+    """Raw callbacks that only count samples; one put per complete round."""
+    cond = threading.Condition()
+    seen = [0]
+
+    def on_sample(_sample: zenoh.Sample) -> None:
+        with cond:
+            seen[0] += 1
+            cond.notify()
+
+    subs = [session.declare_subscriber(k, zenoh.handlers.Callback(on_sample, indirect=False)) for k in keys]
+    reply = session.declare_publisher(FleetKeys(FLEET).state(ME), express=True,
+                                      congestion_control=zenoh.CongestionControl.BLOCK)
+    payload = wire.encode_state(state(ME, 0))
+
+    def run(rounds: int, warmup: int) -> float:
+        start = 0.0
+        for n in range(rounds + warmup):
+            if n == warmup:
+                start = time.process_time()
+            with cond:
+                if not cond.wait_for(lambda n=n: seen[0] >= len(subs) * (n + 1), 10.0):
+                    sys.exit(f"bare: round {n} incomplete after 10 s")
+            reply.put(payload)
+        return time.process_time() - start
+
+    return run
+
+
+def subscribe_endpoint(session: zenoh.Session, neighbours: int) -> Callable[[int, int], float]:
+    """The companion's own endpoint: wait for tick n, its truth and every neighbour's tick-n state."""
+    from mass_fleet.comms.zenoh_bus import ZenohBus
+
+    endpoint = ZenohBus(session, owns_session=False).agent_endpoint(FLEET, ME, range(2, neighbours + 2), hook_on_states=False)
+
+    def truth_of(n: int) -> bool:
+        return endpoint.wait(lambda _s: (t := endpoint.latest_truth()) is not None and t.t_s >= n * PERIOD_S - 1e-9, 10.0)
+
+    def run(rounds: int, warmup: int) -> float:
+        if not endpoint.wait(lambda _s: len(endpoint.alive_neighbours()) == neighbours, 10.0):
+            sys.exit(f"endpoint: only neighbours {sorted(endpoint.alive_neighbours())} alive after 10 s")
+        start = 0.0
+        for n in range(rounds + warmup):
+            if n == warmup:
+                start = time.process_time()
+            if endpoint.wait_tick(n, 10.0) is None or not truth_of(n) or endpoint.wait_neighbours_at(n, 10.0):
+                sys.exit(f"endpoint: tick {n}, its truth or a neighbour's state missing after 10 s")
+            endpoint.publish_state(state(ME, n))
+        return time.process_time() - start
+
+    return run
+
+
+def run_subscriber(mode: str, connect: str, neighbours: int, rounds: int, warmup: int) -> None:
+    session = zenoh.open(client_endpoint(connect).to_config())
+    try:
+        keys = [k for k, _ in round_payloads(0, neighbours)]
+        run = subscribe_bare(session, keys) if mode == "bare" else subscribe_endpoint(session, neighbours)
+        hello_ack = session.declare_publisher(HELLO_ACK)
+        session.declare_subscriber(HELLO, zenoh.handlers.Callback(lambda _s: hello_ack.put(b"1"), indirect=False))
+        print(json.dumps({"cpu_s": run(rounds, warmup)}), flush=True)
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
+
+
+# ---------------------------------------------------------------------------- the driver
+
+def drive(mode: str, connect: str, session: zenoh.Session, neighbours: int, rounds: int, warmup: int) -> tuple[float, float]:
+    """Feed one subscriber process round by round; returns (its CPU us per round, rounds per wall s)."""
+    acked, hello = threading.Semaphore(0), threading.Event()
+    subs = [session.declare_subscriber(FleetKeys(FLEET).state(ME), zenoh.handlers.Callback(lambda _s: acked.release(), indirect=False)),
+            session.declare_subscriber(HELLO_ACK, zenoh.handlers.Callback(lambda _s: hello.set(), indirect=False))]
+    publishers = {k: session.declare_publisher(k, express=True, congestion_control=zenoh.CongestionControl.BLOCK)
+                  for k, _ in round_payloads(0, neighbours)}
+    tokens = [session.liveliness().declare_token(FleetKeys(FLEET).alive(j)) for j in range(2, neighbours + 2)]
+    prepared = [round_payloads(n, neighbours) for n in range(rounds + warmup)]
+    child = subprocess.Popen([sys.executable, __file__, "--subscriber", mode, "--connect", connect, "--neighbours",
+                              str(neighbours), "--rounds", str(rounds), "--warmup", str(warmup)],
+                             stdout=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30.0
+        while not hello.is_set():  # until the subscriber's declarations have reached the router
+            if time.monotonic() > deadline or child.poll() is not None:
+                sys.exit(f"{mode} subscriber did not come up")
+            session.put(HELLO, b"?")
+            hello.wait(0.1)
+        t0 = time.perf_counter()
+        for n in range(rounds + warmup):
+            if n == warmup:
+                t0 = time.perf_counter()
+            for key, payload in prepared[n]:
+                publishers[key].put(payload)
+            if not acked.acquire(timeout=10.0):
+                sys.exit(f"{mode} subscriber did not answer round {n}")
+        wall = time.perf_counter() - t0
+        out, _ = child.communicate(timeout=30)
+        cpu_s = json.loads(out.strip().splitlines()[-1])["cpu_s"]
+        return 1e6 * cpu_s / rounds, rounds / wall
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+        for sub in [*subs, *tokens]:
+            sub.undeclare()  # type: ignore[no-untyped-call]
+        for p in publishers.values():
+            p.undeclare()  # type: ignore[no-untyped-call]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rounds", type=int, default=3000)
+    ap.add_argument("--warmup", type=int, default=200)
+    ap.add_argument("--neighbours", type=int, default=3, help="states per round (static.yaml's agent 3 has 3)")
+    ap.add_argument("--agents", type=int, default=7, help="companions for the real-time-factor bound")
+    ap.add_argument("--rate-hz", type=float, default=100.0, help="lockstep control rate for that bound (static.yaml)")
+    ap.add_argument("--subscriber", choices=["bare", "endpoint"], help=argparse.SUPPRESS)
+    ap.add_argument("--connect", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.subscriber:
+        run_subscriber(args.subscriber, args.connect, args.neighbours, args.rounds, args.warmup)
+        return
+    listen = free_tcp_endpoint()
+    router = zenoh.open(router_config([listen]))
+    session = zenoh.open(client_endpoint(listen).to_config())
+    try:
+        results = {mode: drive(mode, listen, session, args.neighbours, args.rounds, args.warmup) for mode in ("bare", "endpoint")}
+        hex_us = drive("bare", listen, session, 6, args.rounds, args.warmup)[0]  # a hexagonal fleet's inner agent
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
+        router.close()  # type: ignore[no-untyped-call]
+    cores = os.cpu_count() or 1
+    bare_us = results["bare"][0]
+    print(f"one lockstep exchange (tick + truth + {args.neighbours} neighbour states in, one state out), "
+          f"{args.rounds} rounds, {cores} cores")
+    for mode, (cpu_us, rate) in results.items():
+        print(f"  {mode:9s} {cpu_us:7.0f} us of CPU per round  ({cpu_us / bare_us:4.2f}x bare)   {rate:6.0f} rounds/s")
+    print(f"  bare, 6 neighbour states {hex_us:5.0f} us of CPU per round")
+    rtf = cores / (args.agents * args.rate_hz * bare_us * 1e-6)
+    print(f"the bare exchange alone, with every core to the companions and nothing else to do, bounds:\n"
+          f"  {args.agents} companions at {args.rate_hz:g} Hz in lockstep to a real-time factor of {rtf:.1f}\n"
+          f"  a realtime fleet of 6-neighbour companions at 50 Hz to {cores / (50 * hex_us * 1e-6):.0f} of them")
+
+if __name__ == "__main__":
+    main()
