@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import pytest
 from helpers import SCENARIOS
 
@@ -12,16 +14,17 @@ from mass_fleet.config import load_scenario
 from mass_fleet.world.conductor import CAPTURE_CONFIRM_S, World
 
 
-class LaggingVehicles:
-    """A vehicle simulator's control channel whose clock runs at half the wall clock's speed."""
+class ScriptedVehicleClock:
+    """A vehicle simulator's control channel whose clock reads ``release_us + at(n)`` when asked the n-th time."""
 
-    def __init__(self, release_us: int) -> None:
+    def __init__(self, release_us: int, at: Callable[[int], int]) -> None:
         self.release_us = release_us
+        self.at = at
         self.calls = 0
 
     def time_us(self) -> int:
         self.calls += 1
-        return self.release_us + 10_000 * (self.calls // 2)  # 10 ms per two calls
+        return self.release_us + self.at(self.calls)
 
 
 def test_that_a_realtime_world_publishes_truth_at_the_vehicles_time_not_the_wall_clocks() -> None:
@@ -33,7 +36,7 @@ def test_that_a_realtime_world_publishes_truth_at_the_vehicles_time_not_the_wall
     keys = FleetKeys("f")
     hub.subscribe(keys.truth, lambda _key, payload: truths.append(wire.decode_truth(payload).t_s))
     hub.subscribe(keys.tick, lambda _key, payload: ticks.append(wire.decode_tick(payload)))
-    vehicles = LaggingVehicles(release_us=5_000_000)
+    vehicles = ScriptedVehicleClock(5_000_000, lambda n: 10_000 * (n // 2))  # 10 ms per two questions
     world = World(scenario, hub, "f", "realtime", vehicles)  # type: ignore[arg-type]
     # when it flies its ten ticks
     world.run_realtime(release_vehicle_time_s=5.0)
@@ -49,23 +52,11 @@ def test_that_a_realtime_world_publishes_truth_at_the_vehicles_time_not_the_wall
     hub.close()
 
 
-class SteadyVehicles:
-    """A vehicle simulator's control channel whose clock moves 10 ms per question asked of it."""
-
-    def __init__(self, release_us: int) -> None:
-        self.release_us = release_us
-        self.calls = 0
-
-    def time_us(self) -> int:
-        self.calls += 1
-        return self.release_us + 10_000 * (self.calls - 1)
-
-
 def test_that_a_realtime_world_flies_on_past_the_capture_asking_the_vehicles_clock_once_a_tick() -> None:
     # given a realtime world whose leader already sits on the source
     scenario = load_scenario(SCENARIOS / "static.yaml", ["run.duration_s=5", "run.control_rate_hz=50"])
     hub = InMemoryBus()
-    vehicles = SteadyVehicles(release_us=5_000_000)
+    vehicles = ScriptedVehicleClock(5_000_000, lambda n: 10_000 * (n - 1))  # 10 ms per question
     world = World(scenario, hub, "f", "realtime", vehicles)  # type: ignore[arg-type]
     cx, cy = (float(c) for c in world.field.centre(0.0))
     hub.put(FleetKeys("f").state(1), wire.encode_state(AgentState(
