@@ -99,6 +99,10 @@ def main() -> None:
     print(f"fleet real-time factor      {rtf:8.2f}   (world: {world.get('time_per_tick_ms', {})} ms per tick)")
     print(f"in-process simulator        {sim_rtf:8.0f}   (fleet = 1/{sim_rtf / rtf:.0f} of it)")
     print(f"whole `up` wall time        {total:8.1f} s (bring-up and landing included)")
+    if world.get("end_vehicle_time_s") is not None:  # realtime over sim-vehicles: did the physics keep up?
+        flown = world["end_vehicle_time_s"] - world["release_vehicle_time_s"]
+        print(f"vehicles' clock             {flown / world['wall_s']:8.2f}   of real time ({flown:.1f} s flown in "
+              f"{world['wall_s']:.1f} s; below 1 the simulator fell behind, and the fleet with it)")
     t0 = world["release_wall_time_s"]  # CPU while the law flies: release to the end of the run
     cpu_s = {name: cpu_between(series, t0, t0 + world["wall_s"]) for name, series in cpu.items()}
     for log in sorted((out / "logs").glob("agent-*.log")):
