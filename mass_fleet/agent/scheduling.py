@@ -8,7 +8,7 @@ The process's other threads (Zenoh's) go one priority below the control thread. 
 priority they were preempted by the machine's other load while holding the GIL or the neighbour
 data the control thread waits for: next to two CPU hogs the FIFO control thread then missed
 0.3-1.9 % of its ticks, and on another run two companions lost OFFBOARD to COM_OF_LOSS_T. With
-them one below: 0-1 missed ticks of 6 150, p99 0.55-0.68 ms (static.yaml, realtime, 100 Hz).
+them one below: 0-1 missed ticks of 6 150, p99 0.55-0.78 ms (static.yaml, realtime, 100 Hz).
 
 It makes no fleet that needs more than the cores hold: hex_19's FIFO companions kept every deadline
 and took the CPU from the vehicle simulator instead, whose clock fell to 0.73x real time. Putting
