@@ -301,7 +301,9 @@ def test_that_the_supervisor_sees_every_agents_state_and_status(net: Net) -> Non
     assert supervisor.wait(lambda s: s.counters.get("id_mismatch") == 1, WAIT_S)
     assert {i: r.state.tick for i, r in supervisor.snapshot().items()} == {1: 1, 2: 2, 3: 3}
     assert supervisor.statuses()[2].text == "agent 2 ready"
-    assert supervisor.alive_agents() == {1, 2, 3}
+    # (its tokens come from the liveliness history its own subscription asked for, which may
+    # arrive after the samples above: waited for, not assumed)
+    assert supervisor.wait(lambda s: s.alive_agents() == {1, 2, 3}, WAIT_S), supervisor.alive_agents()
 
 
 def test_that_closing_twice_never_raises(net: Net) -> None:
