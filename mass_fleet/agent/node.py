@@ -90,7 +90,10 @@ class AgentConfig:
     clock: ClockMode
     spawn_m: tuple[float, float]
     """Where the vehicle's LOCAL_NED origin sits in the fleet frame (its spawn point)."""
-    neighbour_timeout_s: float = 2.0
+    neighbour_timeout_s: float = 10.0
+    """Lockstep: how long a tick waits for a live neighbour's state (one whose token is gone is not
+    waited for at all). Long on purpose: a slow neighbour taken for a missing one makes the run no
+    longer deterministic; 2 s was passed once by a state held up in a flood of hostile payloads."""
     ready_timeout_s: float = 120.0
     start_m: tuple[float, float] | None = None
     """Fleet-frame release point (None: the spawn, where the built-in stubs put each vehicle)."""

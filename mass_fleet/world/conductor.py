@@ -49,6 +49,11 @@ OFFBOARD_SLACK_S = 0.25
 """Lockstep bring-up and landing: a step waits for a companion in OFFBOARD only once its newest
 setpoint would be older than this (vehicle seconds; PX4's COM_OF_LOSS_T is 1 s). Waiting for a
 setpoint every step held the climb to about the flight's own speed instead of PRE_RELEASE_SPEEDUP."""
+LOCKSTEP_LOSS_TIMEOUT_S = 15.0
+"""Lockstep: how long a tick waits for a live companion's setpoint (and the leader's state) before
+counting it late. Longer than a companion's own wait for a neighbour (AgentConfig), so that one
+which waited out a slow neighbour still answers the tick; a dead companion's token is gone at
+once and it is not waited for."""
 PRE_RELEASE_SPEEDUP = 4.0
 """Lockstep, before release and after the end: the vehicles' clock runs this many times faster than
 the wall clock while the companions bring their vehicles up or down. The companions' bring-up runs
@@ -325,7 +330,7 @@ def spawn_to_start(scenario: Scenario) -> list[tuple[float, float]]:
 
 
 def run_world(scenario: Scenario, bus: Bus, fleet: str, clock: Clock, control: VehicleControl | None, out_dir: Path,
-              ready_timeout_s: float = 120.0, loss_timeout_s: float = 2.0) -> WorldRecord:
+              ready_timeout_s: float = 120.0, loss_timeout_s: float = LOCKSTEP_LOSS_TIMEOUT_S) -> WorldRecord:
     out_dir.mkdir(parents=True, exist_ok=True)
     states = StatesLog(out_dir / "states.csv", scenario.fleet.agent_count) if control is None else None
     world = World(scenario, bus, fleet, clock, control, states)
