@@ -6,7 +6,8 @@
 Runs `mass-fleet up` once and prints, from its world.json and the companions' logs: the real-time
 factor (sim seconds per wall second; 1.0 = real time) beside the in-process simulator's on the
 same scenario measured in the same run, each companion's sample-to-setpoint latency p50/p99 and
-missed control ticks, and each process's resident memory (sampled from /proc while it flies).
+missed control ticks, each process's resident memory (sampled from /proc while it flies), and
+the companions' CPU per tick by thread (the control loop against Zenoh's thread pools).
 """
 
 from __future__ import annotations
@@ -30,25 +31,53 @@ REPO = Path(__file__).resolve().parent.parent
 TICKS_PER_S = os.sysconf("SC_CLK_TCK")
 
 
-def sample_processes(out: Path, stop: threading.Event, peak: dict[str, int],
-                     cpu: dict[str, list[tuple[float, float]]]) -> None:
-    """Every 0.5 s, each child's resident memory (peak kept) and (wall time, CPU seconds so far)."""
+def thread_cpu_s(pid: int) -> dict[str, float]:
+    """CPU seconds so far of each of a process's threads, summed by name without its pool index
+    (``rx-0`` and ``rx-1`` are ``rx``; the interpreter's main thread is ``main``)."""
+    by_name: dict[str, float] = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            name = (task / "comm").read_text().strip()
+            fields = (task / "stat").read_text().rpartition(")")[2].split()
+        except OSError:
+            continue
+        name = "main" if task.name == str(pid) else re.sub(r"-\d+$", "", name)
+        by_name[name] = by_name.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / TICKS_PER_S
+    return by_name
+
+
+def sample_processes(out: Path, up_pid: int, stop: threading.Event, peak: dict[str, int],
+                     cpu: dict[str, list[tuple[float, float]]], threads: dict[str, list[tuple[float, dict[str, float]]]]) -> None:
+    """Every 0.5 s, each child's resident memory (peak kept), (wall time, CPU seconds so far) and
+    its threads' CPU by name; ``up`` itself (it hosts the Zenoh router) as ``up``."""
     while not stop.wait(0.5):
         try:
             run = json.loads((out / "run.json").read_text())
         except (OSError, ValueError):
-            continue
-        for p in run.get("processes", []):
+            run = {}
+        for name, pid in [("up", up_pid), *((p.get("name"), p.get("pid")) for p in run.get("processes", []))]:
             try:
-                status = Path(f"/proc/{p['pid']}/status").read_text()
-                stat = Path(f"/proc/{p['pid']}/stat").read_text()
+                status = Path(f"/proc/{pid}/status").read_text()
+                stat = Path(f"/proc/{pid}/stat").read_text()
+                by_thread = thread_cpu_s(pid)
             except (OSError, KeyError, TypeError):
                 continue
             m = re.search(r"VmRSS:\s+(\d+) kB", status)
             if m:
-                peak[p["name"]] = max(peak.get(p["name"], 0), int(m.group(1)))
+                peak[name] = max(peak.get(name, 0), int(m.group(1)))
             fields = stat.rpartition(")")[2].split()  # after "(comm)": state is field 3, utime 14, stime 15
-            cpu.setdefault(p["name"], []).append((time.time(), (int(fields[11]) + int(fields[12])) / TICKS_PER_S))
+            now = time.time()
+            cpu.setdefault(name, []).append((now, (int(fields[11]) + int(fields[12])) / TICKS_PER_S))
+            threads.setdefault(name, []).append((now, by_thread))
+
+
+def threads_between(series: list[tuple[float, dict[str, float]]], t0: float, t1: float) -> dict[str, float]:
+    """CPU seconds each thread group used between wall times t0 and t1 (nearest samples)."""
+    if len(series) < 2:
+        return {}
+    first = min(series, key=lambda s: abs(s[0] - t0))[1]
+    last = min(series, key=lambda s: abs(s[0] - t1))[1]
+    return {name: used - first.get(name, 0.0) for name, used in last.items()}
 
 
 def cpu_between(series: list[tuple[float, float]], t0: float, t1: float) -> float:
@@ -81,17 +110,19 @@ def main() -> None:
     sim_rtf = args.duration / (time.perf_counter() - t0)
 
     out = Path(tempfile.mkdtemp(prefix="bench-fleet-")) / "run"
-    stop, peak, cpu = threading.Event(), {}, {}
-    sampler = threading.Thread(target=sample_processes, args=(out, stop, peak, cpu), daemon=True)
-    sampler.start()
+    stop, peak, cpu, threads = threading.Event(), {}, {}, {}
     t0 = time.perf_counter()
-    done = subprocess.run([sys.executable, "-m", "mass_fleet", "up", args.scenario, "--clock", args.clock, "--out", str(out),
+    up = subprocess.Popen([sys.executable, "-m", "mass_fleet", "up", args.scenario, "--clock", args.clock, "--out", str(out),
                            *(["--rt-priority", str(args.rt_priority)] if args.rt_priority else []),
-                           *[x for o in overrides for x in ("--set", o)]], check=False, capture_output=True, text=True, cwd=REPO)
+                           *[x for o in overrides for x in ("--set", o)]], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          text=True, cwd=REPO)
+    sampler = threading.Thread(target=sample_processes, args=(out, up.pid, stop, peak, cpu, threads), daemon=True)
+    sampler.start()
+    _, stderr = up.communicate()
     total = time.perf_counter() - t0
     stop.set()
-    if done.returncode != 0:
-        sys.exit(f"mass-fleet up failed:\n{done.stderr[-3000:]}")
+    if up.returncode != 0:
+        sys.exit(f"mass-fleet up failed:\n{stderr[-3000:]}")
     world = json.loads((out / "world.json").read_text())
     rtf = world["end_t_s"] / world["wall_s"]
     print(f"scenario {scenario.name}, {scenario.fleet.agent_count} agents, {scenario.run.control_rate_hz:g} Hz, "
@@ -118,7 +149,16 @@ def main() -> None:
         per_tick_ms = 1e3 * sum(agents) / len(agents) / world["ticks"]
         print(f"CPU from release to the end ({world['wall_s']:.1f} s of wall time, {world['ticks']} ticks):")
         print(f"  per companion per control tick {per_tick_ms:.2f} ms; companions {sum(agents):.1f} s, "
-              + ", ".join(f"{k} {v:.1f} s" for k, v in cpu_s.items() if not k.startswith("agent-")))
+              + ", ".join(f"{k} {v:.1f} s" for k, v in cpu_s.items() if not k.startswith("agent-"))
+              + " (up hosts the Zenoh router)")
+        by_thread: dict[str, float] = {}
+        for name, series in threads.items():
+            if name.startswith("agent-"):
+                for thread, used in threads_between(series, t0, t0 + world["wall_s"]).items():
+                    by_thread[thread] = by_thread.get(thread, 0.0) + used
+        per_agent_tick_ms = {k: 1e3 * v / len(agents) / world["ticks"] for k, v in sorted(by_thread.items(), key=lambda kv: -kv[1])}
+        print("  a companion's tick by thread (main = the control loop; rx, tx, app, acc, net = Zenoh's pools): "
+              + ", ".join(f"{k} {v:.2f} ms" for k, v in per_agent_tick_ms.items() if v >= 0.005))
     print(f"output kept in {out}")
 
 

@@ -1,6 +1,6 @@
 """The floor under a companion's tick: what one lockstep exchange over Zenoh costs a Python process.
 
-    ./dev python benchmarks/bench_zenoh_floor.py [--rounds 3000] [--neighbours 3]
+    ./dev python benchmarks/bench_zenoh_floor.py [--rounds 2000] [--repeats 3] [--neighbours 3]
 
 A lockstep companion's tick receives one state per neighbour and publishes its own state (its
 tick is the vehicle's telemetry, its truth its own computation: docs/comms.md); until 955100d it
@@ -10,9 +10,12 @@ own, CPU counted by the kernel for the whole process (its Zenoh threads included
 
 - ``bare``: raw zenoh-python callbacks that only count the samples, then one ``put``: the least
   any Python companion on zenoh-python pays, our code or not (the baseline);
+- ``bare-kept``: the same, with each Zenoh thread's Python thread state kept between callbacks
+  (:mod:`mass_fleet.comms.thread_state`), which a plain callback makes and frees per sample;
 - ``endpoint``: our :class:`~mass_fleet.comms.endpoints.AgentEndpoint` over
   :class:`~mass_fleet.comms.zenoh_bus.ZenohBus`, decoding and checking every sample and waiting as
-  the companion does.
+  the companion does (ZenohBus keeps the thread states);
+- ``endpoint-unkept``: the endpoint with that keeping switched off, as it was before.
 
 Both receive the same encoded bytes from this process (a router and a client session on a free
 127.0.0.1 port, multicast scouting off), one round in flight at a time. It prints the CPU per
@@ -26,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import threading
@@ -50,6 +54,7 @@ PERIOD_S = 0.01
 
 
 EXCHANGES = ("states", "tick+truth+states")
+MODES = ("bare", "bare-kept", "endpoint-unkept", "endpoint")
 
 
 def round_payloads(n: int, neighbours: int, exchange: str) -> list[tuple[str, bytes]]:
@@ -75,12 +80,16 @@ HELLO, HELLO_ACK = f"mass/{FLEET}/bench/hello", f"mass/{FLEET}/bench/hello_ack"
 """Declared after the measured subscriptions: once the driver hears back, the router has them all."""
 
 
-def subscribe_bare(session: zenoh.Session, keys: list[str]) -> Callable[[int, int], float]:
+def subscribe_bare(session: zenoh.Session, keys: list[str], keep: bool) -> Callable[[int, int], float]:
     """Raw callbacks that only count samples; one put per complete round."""
+    from mass_fleet.comms.thread_state import keep_thread_state
+
     cond = threading.Condition()
     seen = [0]
 
     def on_sample(_sample: zenoh.Sample) -> None:
+        if keep:
+            keep_thread_state()
         with cond:
             seen[0] += 1
             cond.notify()
@@ -104,9 +113,13 @@ def subscribe_bare(session: zenoh.Session, keys: list[str]) -> Callable[[int, in
     return run
 
 
-def subscribe_endpoint(session: zenoh.Session, neighbours: int, exchange: str) -> Callable[[int, int], float]:
+def subscribe_endpoint(session: zenoh.Session, neighbours: int, exchange: str, keep: bool) -> Callable[[int, int], float]:
     """The companion's own endpoint: wait for every neighbour's tick-n state (and tick n and its truth)."""
+    from mass_fleet.comms import zenoh_bus
     from mass_fleet.comms.zenoh_bus import ZenohBus
+
+    if not keep:
+        zenoh_bus.keep_thread_state = lambda: None  # type: ignore[assignment]
 
     clock = exchange != "states"
     endpoint = ZenohBus(session, owns_session=False).agent_endpoint(FLEET, ME, range(2, neighbours + 2), hook_on_states=False,
@@ -135,7 +148,9 @@ def run_subscriber(mode: str, connect: str, neighbours: int, rounds: int, warmup
     session = open_session(client_endpoint(connect))
     try:
         keys = [k for k, _ in round_payloads(0, neighbours, exchange)]
-        run = subscribe_bare(session, keys) if mode == "bare" else subscribe_endpoint(session, neighbours, exchange)
+        keep = not mode.endswith("-unkept") and mode != "bare"
+        run = subscribe_bare(session, keys, keep) if mode.startswith("bare") else \
+            subscribe_endpoint(session, neighbours, exchange, keep)
         hello_ack = session.declare_publisher(HELLO_ACK)
         session.declare_subscriber(HELLO, zenoh.handlers.Callback(lambda _s: hello_ack.put(b"1"), indirect=False))
         print(json.dumps({"cpu_s": run(rounds, warmup)}), flush=True)
@@ -145,7 +160,17 @@ def run_subscriber(mode: str, connect: str, neighbours: int, rounds: int, warmup
 
 # ---------------------------------------------------------------------------- the driver
 
-def drive(mode: str, connect: str, session: zenoh.Session, neighbours: int, rounds: int, warmup: int,
+RUNTIMES = {"default": None, "rx1": "(rx: (worker_threads: 1))", "rx-on-app": "(rx: (handover: app))"}
+"""Zenoh's thread pools in the subscriber process (``ZENOH_RUNTIME``, RON): by default its rx pool
+has 2 threads; ``rx1`` gives it one; ``rx-on-app`` hands rx work to the app pool's single thread.
+(Handing tx or acc to app as well deadlocked the session at its first rounds.)"""
+
+OPTIONS = (("bare", "default"), ("bare-kept", "default"), ("bare-kept", "rx1"), ("bare-kept", "rx-on-app"),
+           ("endpoint-unkept", "default"), ("endpoint", "default"), ("endpoint", "rx1"), ("endpoint", "rx-on-app"))
+"""(subscriber, runtime) pairs measured, in this order, each ``--repeats`` times interleaved."""
+
+
+def drive(mode: str, runtime: str, connect: str, session: zenoh.Session, neighbours: int, rounds: int, warmup: int,
           exchange: str) -> tuple[float, float]:
     """Feed one subscriber process round by round; returns (its CPU us per round, rounds per wall s)."""
     acked, hello = threading.Semaphore(0), threading.Event()
@@ -155,9 +180,12 @@ def drive(mode: str, connect: str, session: zenoh.Session, neighbours: int, roun
                   for k, _ in round_payloads(0, neighbours, exchange)}
     tokens = [session.liveliness().declare_token(FleetKeys(FLEET).alive(j)) for j in range(2, neighbours + 2)]
     prepared = [round_payloads(n, neighbours, exchange) for n in range(rounds + warmup)]
+    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    if RUNTIMES[runtime] is not None:
+        env["ZENOH_RUNTIME"] = RUNTIMES[runtime]
     child = subprocess.Popen([sys.executable, __file__, "--subscriber", mode, "--connect", connect, "--neighbours",
                               str(neighbours), "--rounds", str(rounds), "--warmup", str(warmup), "--exchange", exchange],
-                             stdout=subprocess.PIPE, text=True)
+                             stdout=subprocess.PIPE, text=True, env=env)
     try:
         deadline = time.monotonic() + 30.0
         while not hello.is_set():  # until the subscriber's declarations have reached the router
@@ -189,14 +217,16 @@ def drive(mode: str, connect: str, session: zenoh.Session, neighbours: int, roun
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rounds", type=int, default=3000)
+    ap.add_argument("--rounds", type=int, default=2000)
     ap.add_argument("--warmup", type=int, default=200)
+    ap.add_argument("--repeats", type=int, default=3, help="runs of each option, interleaved; the median is printed")
     ap.add_argument("--neighbours", type=int, default=3, help="states per round (static.yaml's agent 3 has 3)")
     ap.add_argument("--agents", type=int, default=7, help="companions for the real-time-factor bound")
     ap.add_argument("--rate-hz", type=float, default=100.0, help="lockstep control rate for that bound (static.yaml)")
-    ap.add_argument("--subscriber", choices=["bare", "endpoint"], help=argparse.SUPPRESS)
+    ap.add_argument("--exchange", choices=EXCHANGES, default="states",
+                    help="states (what a companion receives now) or tick+truth+states (before 955100d)")
+    ap.add_argument("--subscriber", choices=MODES, help=argparse.SUPPRESS)
     ap.add_argument("--connect", help=argparse.SUPPRESS)
-    ap.add_argument("--exchange", choices=EXCHANGES, default="states", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.subscriber:
         run_subscriber(args.subscriber, args.connect, args.neighbours, args.rounds, args.warmup, args.exchange)
@@ -204,23 +234,27 @@ def main() -> None:
     listen = free_tcp_endpoint()
     router = open_session(ZenohEndpoint(mode="router", listen=(listen,)))
     session = open_session(client_endpoint(listen))
+    runs: dict[tuple[str, str], list[tuple[float, float]]] = {option: [] for option in OPTIONS}
     try:
-        results = {(exchange, mode): drive(mode, listen, session, args.neighbours, args.rounds, args.warmup, exchange)
-                   for exchange in EXCHANGES for mode in ("bare", "endpoint")}
-        hex_us = drive("bare", listen, session, 6, args.rounds, args.warmup, "states")[0]  # a hexagonal fleet's inner agent
+        for _ in range(args.repeats):
+            for mode, runtime in OPTIONS:
+                runs[(mode, runtime)].append(drive(mode, runtime, listen, session, args.neighbours, args.rounds,
+                                                   args.warmup, args.exchange))
+        hex_us = drive("endpoint", "rx1", listen, session, 6, args.rounds, args.warmup, "states")[0]  # a hex fleet's inner agent
     finally:
         session.close()  # type: ignore[no-untyped-call]
         router.close()  # type: ignore[no-untyped-call]
     cores = os.cpu_count() or 1
-    baseline = results[(EXCHANGES[1], "bare")][0]
-    print(f"one lockstep exchange ({args.neighbours} neighbour states in, with or without the world's tick and truth; "
-          f"one state out), {args.rounds} rounds, {cores} cores; ratios against bare tick+truth+states")
-    for (exchange, mode), (cpu_us, rate) in results.items():
-        print(f"  {exchange:18s} {mode:9s} {cpu_us:7.0f} us of CPU per round  ({cpu_us / baseline:4.2f}x)   {rate:6.0f} rounds/s")
-    print(f"  states, bare, 6 neighbour states {hex_us:5.0f} us of CPU per round")
-    bare_us = results[("states", "bare")][0]
-    rtf = cores / (args.agents * args.rate_hz * bare_us * 1e-6)
-    print(f"the bare states exchange alone, with every core to the companions and nothing else to do, bounds:\n"
+    median = {option: (statistics.median(c for c, _ in r), statistics.median(w for _, w in r)) for option, r in runs.items()}
+    baseline = median[("bare", "default")][0]
+    print(f"one lockstep exchange ({args.exchange}: {args.neighbours} neighbour states in, one state out), {args.rounds} rounds, "
+          f"median of {args.repeats}, {cores} cores; ratios against bare/default in this run")
+    for (mode, runtime), (cpu_us, rate) in median.items():
+        print(f"  {mode:16s} {runtime:10s} {cpu_us:6.0f} us of CPU per round  ({cpu_us / baseline:4.2f}x)   {rate:6.0f} rounds/s")
+    print(f"  endpoint, rx1, 6 neighbour states: {hex_us:5.0f} us of CPU per round")
+    best_us = median[("endpoint", "rx1")][0]
+    rtf = cores / (args.agents * args.rate_hz * best_us * 1e-6)
+    print(f"our endpoint (rx1) exchange alone, with every core to the companions and nothing else to do, bounds:\n"
           f"  {args.agents} companions at {args.rate_hz:g} Hz in lockstep to a real-time factor of {rtf:.1f}\n"
           f"  a realtime fleet of 6-neighbour companions at 50 Hz to {cores / (50 * hex_us * 1e-6):.0f} of them")
 

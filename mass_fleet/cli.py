@@ -407,13 +407,14 @@ def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_end
     os.environ.setdefault("MASS_FLEET_JIT", "0")
     from mass_fleet.agent.node import AgentConfig, AgentNode
     from mass_fleet.comms.zenoh_bus import ZenohBus
-    from mass_fleet.comms.zenoh_config import client_endpoint
+    from mass_fleet.comms.zenoh_config import client_endpoint, use_one_link_runtime
     from mass_fleet.config import build
     from mass_fleet.config.loader import load_scenario
     from mass_fleet.launch.sitl import PX4_API_REMOTE_BASE
     from mass_fleet.security import load_secrets
 
     _logging(log_level)
+    use_one_link_runtime()
     client_endpoint(zenoh_endpoint, loopback_only=False, config_file=zenoh_config)  # a bad file stops here
     scenario = load_scenario(scenario_file, overrides)
     if agent_id > scenario.fleet.agent_count:

@@ -67,6 +67,8 @@ _TICK = struct.Struct("<qdBdB")
 _TRUTH = struct.Struct("<dddBB")
 _TRIPLE = struct.Struct("<ddd")
 _STATUS = struct.Struct("<HBH")
+_STATE_MESSAGE = struct.Struct("<2sBBHIq9dBB")
+"""Header and state body in one (the fast paths of encode_state and decode_state)."""
 
 MAX_MESSAGE_BYTES = _HEADER.size + _TRUTH.size + _TRIPLE.size * (MAX_GAUSSIANS + MAX_OBSTACLES)
 """1758: a truth with every gaussian and obstacle; nothing valid is longer."""
@@ -95,6 +97,9 @@ def encode(message: Message) -> bytes:
 
 def encode_state(state: AgentState) -> bytes:
     """Encode an :class:`AgentState` into 92 bytes."""
+    fast = _encode_state_fast(state)
+    if fast is not None:
+        return fast
     floats = (
         _num(state.t_s, "t_s"),
         *_pair(state.pos_m, "pos_m"),
@@ -112,6 +117,26 @@ def encode_state(state: AgentState) -> bytes:
         _int_in(state.phase, _U8, "phase"),
         _int_in(state.flags, _U8, "flags"),
     )
+
+
+def _encode_state_fast(state: AgentState) -> bytes | None:
+    """The common case in one ``pack``: exact ints in range and finite floats; None sends every
+    other state to the checking path (which names what is wrong). A companion encodes one state a
+    tick, and the checks cost more than the packing."""
+    agent_id, seq, tick, phase, flags = state.agent_id, state.seq, state.tick, state.phase, state.flags
+    if not (type(agent_id) is int and type(seq) is int and type(tick) is int and type(phase) is int
+            and type(flags) is int and 0 <= agent_id <= 0xFFFF and 0 <= seq <= 0xFFFF_FFFF
+            and _I64[0] <= tick <= _I64[1] and 0 <= phase <= 0xFF and 0 <= flags <= 0xFF):
+        return None
+    try:
+        (px, py), (vx, vy), (ex, ey) = state.pos_m, state.vel_m_s, state.consensus_error
+        floats = (float(state.t_s), float(px), float(py), float(vx), float(vy), float(state.psi), float(ex), float(ey),
+                  float(state.scale))
+    except (TypeError, ValueError):
+        return None
+    if not math.isfinite(sum(floats)):  # a sum that overflows takes the checking path, which accepts it
+        return None
+    return _STATE_MESSAGE.pack(MAGIC, WIRE_VERSION, MessageType.AGENT_STATE, agent_id, seq, tick, *floats, phase, flags)
 
 
 def encode_tick(tick: ClockTick) -> bytes:
@@ -174,6 +199,13 @@ def decode(data: bytes | bytearray | memoryview) -> Message:
 
 def decode_state(data: bytes | bytearray | memoryview) -> AgentState:
     """Decode bytes that must be an :class:`AgentState`."""
+    if len(data) == _STATE_MESSAGE.size:  # the common case in one unpack; anything odd takes the checking path
+        magic, version, kind, agent_id, seq, tick, t_s, px, py, vx, vy, psi, ex, ey, scale, phase, flags = \
+            _STATE_MESSAGE.unpack(data)
+        if magic == MAGIC and version == WIRE_VERSION and kind == MessageType.AGENT_STATE \
+                and math.isfinite(t_s + px + py + vx + vy + psi + ex + ey + scale):
+            return AgentState(agent_id=agent_id, seq=seq, tick=tick, t_s=t_s, pos_m=(px, py), vel_m_s=(vx, vy), psi=psi,
+                              consensus_error=(ex, ey), scale=scale, phase=phase, flags=flags)
     buf = _bounded(data)
     _expect_type(buf, MessageType.AGENT_STATE)
     return _decode_state_body(buf)

@@ -19,6 +19,7 @@ import zenoh
 
 from mass_fleet.comms.bus import Bus
 from mass_fleet.comms.errors import BusClosedError
+from mass_fleet.comms.thread_state import keep_thread_state
 from mass_fleet.comms.transport import CallbackHandle, Handle, LivelinessCallback, SampleCallback
 from mass_fleet.comms.zenoh_config import ZenohEndpoint, open_session
 
@@ -52,6 +53,7 @@ class ZenohBus(Bus):
 
     def subscribe(self, key_expr: str, callback: SampleCallback) -> Handle:
         def on_sample(sample: zenoh.Sample) -> None:
+            keep_thread_state()
             try:
                 if sample.kind == zenoh.SampleKind.PUT:
                     callback(str(sample.key_expr), sample.payload.to_bytes())

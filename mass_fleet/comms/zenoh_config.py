@@ -42,6 +42,7 @@ to it.
 from __future__ import annotations
 
 import json
+import os
 import re
 import socket
 from collections.abc import Mapping, Sequence
@@ -210,6 +211,21 @@ class ZenohEndpoint:
                 _set(config, "access_control", acl)
         check_merged(config, self)
         return config
+
+
+ONE_LINK_RUNTIME = "(rx: (handover: app))"
+"""``ZENOH_RUNTIME`` for a process with one Zenoh link (a companion: a client of the router): the
+receive pool's work runs on the app pool's threads instead of two rx threads of its own, so a
+sample wakes one thread fewer. Measured with ``benchmarks/bench_zenoh_floor.py`` (our endpoint,
+3 states in and 1 out a round, CPU of the whole process): 375 against 440 us a round (median of
+5; 343 against 412 in another run). Handing tx or acc to app as well deadlocked sessions, and a
+router (many links) keeps Zenoh's default."""
+
+
+def use_one_link_runtime() -> None:
+    """Set :data:`ONE_LINK_RUNTIME` for this process unless the user set ``ZENOH_RUNTIME``; call
+    before the process's first session opens (zenoh reads it then)."""
+    os.environ.setdefault("ZENOH_RUNTIME", ONE_LINK_RUNTIME)
 
 
 def open_session(endpoint: ZenohEndpoint) -> zenoh.Session:

@@ -213,3 +213,58 @@ def test_that_random_truncated_and_oversized_bytes_raise_only_wire_errors() -> N
     assert outcomes["ok"] + outcomes["wire_error"] == len(cases)
     assert outcomes["wire_error"] > len(cases) // 2
     assert outcomes["ok"] > 0
+
+
+def _checked_encode(state: AgentState) -> bytes:
+    """encode_state with its one-pack fast path refused, i.e. every value checked one by one."""
+    fast = wire._encode_state_fast
+    wire._encode_state_fast = lambda _s: None  # type: ignore[assignment]
+    try:
+        return wire.encode_state(state)
+    finally:
+        wire._encode_state_fast = fast  # type: ignore[assignment]
+
+
+def _checked_decode(data: bytes) -> AgentState:
+    buf = wire._bounded(data)
+    wire._expect_type(buf, wire.MessageType.AGENT_STATE)
+    return wire._decode_state_body(buf)
+
+
+@pytest.mark.parametrize("state", [
+    AgentState(7, 2**32 - 1, 2**63 - 1, 1e300, (1e300, 1e300), (-1e300, 0.0), -2.5, (0.0, 1e-300), 0.5, 255, 255),
+    AgentState(1, 0, -(2**63), 0.0, (0.0, -0.0), (3.0, 4.0), 40.0, (0.01, -0.02), 1.0, 0, 0),
+    AgentState(65535, 3, -1, 0.01, (2, 3), (1, 1), 5, (0, 0), 1),  # ints where floats go
+])
+def test_that_the_state_fast_paths_give_exactly_what_the_checked_paths_give(state: AgentState) -> None:
+    # (the first state's floats sum to infinity: the fast encoder hands it to the checked one)
+    data = wire.encode_state(state)
+    assert data == _checked_encode(state)
+    assert wire.decode_state(data) == _checked_decode(data) == state
+
+
+@pytest.mark.parametrize("state, reason", [
+    (AgentState(True, 0, 0, 0.0, (0.0, 0.0), (0.0, 0.0), 1.0, (0.0, 0.0)), "bad_value"),  # a bool is no agent id
+    (AgentState(1, -1, 0, 0.0, (0.0, 0.0), (0.0, 0.0), 1.0, (0.0, 0.0)), "bad_value"),
+    (AgentState(1, 0, 0, float("nan"), (0.0, 0.0), (0.0, 0.0), 1.0, (0.0, 0.0)), "non_finite"),
+    (AgentState(1, 0, 0, 0.0, (0.0, float("inf")), (0.0, 0.0), 1.0, (0.0, 0.0)), "non_finite"),
+    (AgentState(1, 0, 0, 0.0, (0.0,), (0.0, 0.0), 1.0, (0.0, 0.0)), "bad_value"),  # type: ignore[arg-type]
+    (AgentState(1, 0, 0, "0", (0.0, 0.0), (0.0, 0.0), 1.0, (0.0, 0.0)), None),  # type: ignore[arg-type]
+])
+def test_that_a_state_the_fast_encoder_declines_is_judged_by_the_checked_one(state: AgentState, reason: str | None) -> None:
+    if reason is None:  # float("0") is a number to both paths
+        assert wire.encode_state(state) == _checked_encode(state)
+        return
+    with pytest.raises(WireError) as caught:
+        wire.encode_state(state)
+    assert caught.value.reason == reason
+
+
+def test_that_a_non_finite_state_on_the_wire_is_refused_by_the_fast_decoder_too() -> None:
+    good = wire.encode_state(AgentState(1, 0, 0, 0.0, (0.0, 0.0), (0.0, 0.0), 1.0, (0.0, 0.0)))
+    for index in range(9):  # each float in turn
+        offset = 4 + struct.calcsize("<HIq") + 8 * index
+        bad = good[:offset] + struct.pack("<d", float("nan")) + good[offset + 8:]
+        with pytest.raises(WireError) as caught:
+            wire.decode_state(bad)
+        assert caught.value.reason == "non_finite"

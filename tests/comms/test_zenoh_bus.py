@@ -61,3 +61,37 @@ def test_that_publishing_on_a_closed_bus_raises_a_closed_error(router_endpoint: 
     # when / then a put raises our error, not a zenoh one
     with pytest.raises(BusClosedError, match="zenoh bus is closed"):
         bus.put("mass/zc/agent/1/state", b"x")
+
+
+def test_that_zenoh_threads_keep_their_python_thread_state_between_samples(router_endpoint: str) -> None:
+    # given a subscriber whose callback marks a threading.local on the Zenoh thread it runs on (a
+    # thread state made for one callback and freed after it takes its thread-locals with it)
+    import threading
+
+    marks = threading.local()
+    seen: list[tuple[int, bool]] = []
+    got = threading.Semaphore(0)
+
+    def on_sample(_key: str, _payload: bytes) -> None:
+        seen.append((threading.get_ident(), getattr(marks, "set", False)))
+        marks.set = True
+        got.release()
+
+    with ZenohBus.open(client_endpoint(router_endpoint)) as sub, ZenohBus.open(client_endpoint(router_endpoint)) as pub:
+        handle = sub.subscribe("mass/zk/agent/2/state", on_sample)
+        hello = threading.Event()
+        probe = sub.subscribe("mass/zk/hello", lambda _k, _p: hello.set())
+        while not hello.is_set():  # until the subscriptions have reached the router
+            pub.put("mass/zk/hello", b"?")
+            hello.wait(0.05)
+        # when 30 samples arrive, one at a time
+        for n in range(30):
+            pub.put("mass/zk/agent/2/state", bytes([n]))
+            assert got.acquire(timeout=WAIT_S)
+        handle.close()
+        probe.close()
+    # then on each thread every sample after its first found the thread's earlier mark
+    firsts: set[int] = set()
+    for ident, marked in seen:
+        assert marked == (ident in firsts), seen
+        firsts.add(ident)
