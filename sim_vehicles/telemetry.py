@@ -28,7 +28,11 @@ ONBOARD_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_HOME_POSITION: 0.5, M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
     M.MAVLINK_MSG_ID_TIMESYNC: 10.0, M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0, M.MAVLINK_MSG_ID_PING: 1.0,
     M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5, M.MAVLINK_MSG_ID_VFR_HUD: 10.0, M.MAVLINK_MSG_ID_GPS_RAW_INT: 10.0,
+    M.MAVLINK_MSG_ID_HIGHRES_IMU: 50.0, M.MAVLINK_MSG_ID_ODOMETRY: 30.0, M.MAVLINK_MSG_ID_ATTITUDE_TARGET: 10.0,
 }
+"""PX4's onboard-mode defaults (PROTOCOL.md 2.2). A PX4 1.14 SIH companion's link carried HIGHRES_IMU,
+ODOMETRY and ATTITUDE_TARGET at these rates until it turned them off: the stub streams them too, so a
+companion that forgets to pays for them here as on PX4."""
 NORMAL_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_ATTITUDE: 15.0, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1.0, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
@@ -265,6 +269,38 @@ def _gps(v: VehicleInfo, s: Snapshot, t: int) -> Any:
                                          cog, 12, alt_mm, 500, 800, 200, 0, 0)
 
 
+GRAVITY_M_S2 = 9.80665
+
+
+def _highres_imu(v: VehicleInfo, s: Snapshot, t: int) -> Any:
+    """A level, still IMU (the stub has no accelerometer model): gravity on -z, the yaw rate, a
+    fixed field; pressure by the standard atmosphere's 12 Pa a metre near sea level."""
+    i = _i(v)
+    alt = v.alt0_m - s.pos[i][2]
+    return M.MAVLink_highres_imu_message(t, 0.0, 0.0, -GRAVITY_M_S2, 0.0, 0.0, s.yaw_rate[i], 0.21, 0.0, 0.43,
+                                         1013.25 - 0.12 * alt, 0.0, alt, 25.0, 0x1FFF)
+
+
+def _odometry(v: VehicleInfo, s: Snapshot, t: int) -> Any:
+    """PX4's form: pose in LOCAL_NED, velocity in the body's FRD frame, covariances unknown (NaN)."""
+    i = _i(v)
+    p, u, yaw = s.pos[i], s.vel[i], s.yaw[i]
+    roll, pitch = s.roll_pitch()
+    c, sn = math.cos(yaw), math.sin(yaw)
+    return M.MAVLink_odometry_message(t, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, p[0], p[1], p[2],
+                                      _q_from_euler(roll[i], pitch[i], yaw), c * u[0] + sn * u[1], -sn * u[0] + c * u[1],
+                                      u[2], 0.0, 0.0, s.yaw_rate[i], [math.nan] * 21, [math.nan] * 21, 0,
+                                      M.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
+
+
+def _attitude_target(v: VehicleInfo, s: Snapshot, t: int) -> Any:
+    """The attitude the position controller asks for: here the one flown (the stub has no attitude loop)."""
+    i = _i(v)
+    roll, pitch = s.roll_pitch()
+    return M.MAVLink_attitude_target_message(t // 1000, 0, _q_from_euler(roll[i], pitch[i], s.yaw[i]), 0.0, 0.0,
+                                             s.yaw_rate[i], 0.5 if v.ap.armed else 0.0)
+
+
 def _system_time(v: VehicleInfo, s: Snapshot, t: int) -> Any:
     return M.MAVLink_system_time_message(v.boot_unix_us + t, t // 1000)
 
@@ -294,4 +330,6 @@ _BUILDERS: dict[int, Callable[[VehicleInfo, Snapshot, int], Any]] = {
     M.MAVLINK_MSG_ID_TIMESYNC: _timesync, M.MAVLINK_MSG_ID_ALTITUDE: _altitude,
     M.MAVLINK_MSG_ID_BATTERY_STATUS: _battery, M.MAVLINK_MSG_ID_HOME_POSITION: _home,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: _ext_state, AUTOPILOT_VERSION_ID: _version,
+    M.MAVLINK_MSG_ID_HIGHRES_IMU: _highres_imu, M.MAVLINK_MSG_ID_ODOMETRY: _odometry,
+    M.MAVLINK_MSG_ID_ATTITUDE_TARGET: _attitude_target,
 }

@@ -67,10 +67,16 @@ neighbours would see the position jump back when telemetry returns (``implausibl
 _UNNEEDED_STREAMS = (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
                      mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_ALTITUDE, mav.MAVLINK_MSG_ID_TIMESYNC,
                      mav.MAVLINK_MSG_ID_VFR_HUD, mav.MAVLINK_MSG_ID_GPS_RAW_INT,
-                     mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED)
+                     mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
+                     mav.MAVLINK_MSG_ID_HIGHRES_IMU, mav.MAVLINK_MSG_ID_ODOMETRY, mav.MAVLINK_MSG_ID_ATTITUDE_TARGET,
+                     mav.MAVLINK_MSG_ID_DISTANCE_SENSOR, mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
+                     mav.MAVLINK_MSG_ID_RC_CHANNELS)
 """PX4 streams these on the onboard link by default; the law needs only
 LOCAL_POSITION_NED (asked at the control rate), and parsing the rest cost the companion more than
-the law itself."""
+the law itself. A PX4 1.14 SIH companion's tlog with only the first eight off still carried
+HIGHRES_IMU at 50 Hz, ODOMETRY at 30 Hz and DISTANCE_SENSOR, ATTITUDE_TARGET and SERVO_OUTPUT_RAW at
+10 Hz each: 110 messages a second, twice the telemetry the law reads. (ArduPilot streams only what
+it is asked for: these requests cost it nothing.)"""
 
 
 def propagate(pos: np.ndarray, vel: np.ndarray, u: np.ndarray, age_s: float, limit_s: float) -> tuple[np.ndarray, np.ndarray]:

@@ -317,3 +317,32 @@ def test_needed_streams_are_asked_with_request_data_stream_where_set_message_int
         assert stub.state(1)["armed"]
     finally:
         client.close()
+
+
+def test_a_companions_bring_up_leaves_a_px4_vehicle_streaming_little_beyond_what_it_reads(start_stub, tmp_path) -> None:  # noqa: ANN001
+    # given the PX4-profile stub, which streams PX4's onboard defaults (HIGHRES_IMU 50 Hz, ODOMETRY 30 Hz ...)
+    from pymavlink import mavutil
+
+    from mass_fleet.agent.node import _UNNEEDED_STREAMS
+
+    port = free_udp_port()
+    tlog = tmp_path / "api.tlog"
+    client = VehicleClient(f"udpin://127.0.0.1:{port}", tlog=tlog)
+    start_stub(port)
+    try:
+        # when a companion's bring-up (its stream requests included) reaches READY and it streams 2 s on
+        config = BringUpConfig(position_rate_hz=50.0, extra_intervals_hz=tuple((m, -1.0) for m in _UNNEEDED_STREAMS))
+        bring_up(client, Target(altitude_m=2.0), config=config, on_status=lambda _s: None)
+        ready_unix_s = time.time()
+        _stream_for(client, 2.0, lambda _t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    finally:
+        client.close()
+    # then what came in since is the position at the control rate and a few messages a second besides
+    log = mavutil.mavlink_connection(str(tlog))
+    counts: dict[str, int] = {}
+    while (msg := log.recv_match()) is not None:
+        if msg._timestamp > ready_unix_s and msg.get_srcSystem() == 1:
+            counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
+    assert counts.get("LOCAL_POSITION_NED", 0) >= 80, counts
+    others = sum(n for name, n in counts.items() if name not in ("LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED"))
+    assert others <= 2 * 12, counts  # HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE, SYSTEM_TIME, PING, HOME, BATTERY
