@@ -11,11 +11,15 @@ import sys
 from collections.abc import Callable, Sequence
 from functools import wraps
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 
 from mass_fleet.errors import ConfigError, MassFleetError
+
+if TYPE_CHECKING:
+    from mass_fleet.comms.zenoh_tls import ZenohTls
+    from mass_fleet.security.secrets import FleetSecrets
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -240,7 +244,7 @@ def sweep(scenario_file: Path, seeds: int, overrides: tuple[str, ...], grid_spec
               help="ArduCopter parameter defaults [default: Tools/autotest/default_params/copter.parm of its tree].")
 @click.option("--zenoh-router", default=None, metavar="ENDPOINT",
               callback=lambda ctx, param, value: value if value is None else _typed_endpoints(ctx, param, value),
-              help="Connect through this Zenoh router (mass-fleet router, tcp/HOST:PORT, HOST possibly another "
+              help="Connect through this Zenoh router (mass-fleet router, tcp/HOST:PORT or tls/HOST:PORT, HOST possibly another "
                    "machine) instead of one inside this process.")
 @zenoh_config_option
 @click.option("--gcs", "gcs_url", default=None, metavar="URL",
@@ -341,7 +345,8 @@ def _typed_endpoints(ctx: click.Context, param: click.Parameter, value: Any) -> 
 
 zenoh_option = click.option("--zenoh", "zenoh_endpoint", default="tcp/127.0.0.1:7447", show_default=True,
                             callback=_typed_endpoints,
-                            help="Zenoh router to connect to, tcp/HOST:PORT; HOST may be another machine's "
+                            help="Zenoh router to connect to, tcp/HOST:PORT (or tls/HOST:PORT with --secrets); "
+                                 "HOST may be another machine's "
                                  "address (client mode; multicast scouting is always off).")
 fleet_option = click.option("--fleet", default=None, help="Fleet id in the Zenoh keys mass/<fleet>/... [default: the scenario name].")
 clock_option = click.option("--clock", type=click.Choice(["realtime", "lockstep"]), default="realtime", show_default=True)
@@ -353,19 +358,39 @@ def _warn(text: str) -> None:
     click.echo(f"mass-fleet: warning: {text}", err=True)
 
 
+def _client_tls(secrets: FleetSecrets | None, endpoint: str, role: str) -> ZenohTls | None:
+    """``role``'s TLS identity for a ``tls/`` endpoint (None for ``tcp/``, or without secrets: then
+    the endpoint refuses a ``tls/`` one, saying what is missing); warns when certificates go unused."""
+    from mass_fleet.comms.zenoh_tls import is_tls
+
+    if secrets is None:
+        return None
+    if is_tls(endpoint):
+        return secrets.zenoh_tls(role)
+    if secrets.has_tls:
+        _warn(f"--zenoh {endpoint}: the fleet's traffic is not encrypted; dial the router at tls/HOST:PORT to use "
+              f"the TLS certificates in {secrets.directory}")
+    return None
+
+
 @main.command()
 @click.argument("directory", type=click.Path(path_type=Path))
 @click.option("--agents", "agent_count", type=click.IntRange(min=1), default=7, show_default=True,
               help="Make Zenoh credentials for agents 1..N.")
+@click.option("--router-address", "router_addresses", multiple=True, metavar="ADDRESS",
+              help="An address or DNS name clients dial the router at, for its TLS certificate (repeatable; "
+                   "127.0.0.1, ::1 and localhost always).")
 @click.option("--force", is_flag=True, help="Replace existing secrets (vehicles with the old key are locked out).")
 @_friendly_errors
-def keygen(directory: Path, agent_count: int, force: bool) -> None:
-    """Make a fleet's secrets: MAVLink signing key (PX4 key-file format) and Zenoh users/passwords."""
+def keygen(directory: Path, agent_count: int, router_addresses: tuple[str, ...], force: bool) -> None:
+    """Make a fleet's secrets: MAVLink signing key (PX4 key-file format), Zenoh users/passwords,
+    and a fleet CA with one TLS certificate per role (for tls/ endpoints)."""
     from mass_fleet.security import generate_secrets
 
-    secrets = generate_secrets(directory, agent_count, force=force)
+    secrets = generate_secrets(directory, agent_count, force=force, router_addresses=router_addresses)
     click.echo(f"{directory}: MAVLink signing key {secrets.signing_key_file.name} (PX4: copy to "
-               f"/mavlink/mavlink-signing-key.bin on the SD card); Zenoh users {', '.join(secrets.roles)}")
+               f"/mavlink/mavlink-signing-key.bin on the SD card); Zenoh users {', '.join(secrets.roles)}; "
+               f"TLS certificates of the fleet CA for them and the router (named {', '.join(secrets.router_names)})")
 
 
 @main.command()
@@ -414,7 +439,9 @@ def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_end
     from mass_fleet.security import load_secrets
 
     _logging(log_level)
-    client_endpoint(zenoh_endpoint, loopback_only=False, config_file=zenoh_config)  # a bad file stops here
+    secrets = load_secrets(secrets_dir, warn=_warn)
+    tls = _client_tls(secrets, zenoh_endpoint, f"agent-{agent_id}")
+    client_endpoint(zenoh_endpoint, loopback_only=False, config_file=zenoh_config, tls=tls)  # a bad file stops here
     scenario = load_scenario(scenario_file, overrides)
     if agent_id > scenario.fleet.agent_count:
         raise click.BadParameter(f"the scenario has agents 1..{scenario.fleet.agent_count}", param_hint="--id")
@@ -422,7 +449,6 @@ def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_end
     origin = build.vehicle_origins(scenario)[agent_id - 1]
     urls = scenario.fleet.vehicles.urls
     default_url = urls[agent_id - 1] if urls else f"udpin://127.0.0.1:{PX4_API_REMOTE_BASE + agent_id - 1}"
-    secrets = load_secrets(secrets_dir, warn=_warn)
     key = secrets.signing_key() if secrets else None
     config = AgentConfig(agent_id, vehicle_url or default_url, clock,  # type: ignore[arg-type]
                          _spawn(spawn) or (float(origin[0]), float(origin[1])),
@@ -432,7 +458,8 @@ def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_end
                          rt_priority=rt_priority, setpoint_form=setpoint_form or scenario.fleet.vehicles.setpoint_form,
                          stub_vehicle=stub_vehicle)
     auth = secrets.agent_credentials(agent_id) if secrets else None
-    with ZenohBus.open(client_endpoint(zenoh_endpoint, auth, loopback_only=False, config_file=zenoh_config)) as bus:
+    with ZenohBus.open(client_endpoint(zenoh_endpoint, auth, loopback_only=False, config_file=zenoh_config,
+                                       tls=tls)) as bus:
         node = AgentNode(scenario, config, bus, fleet or scenario.name)
         try:
             node.run()
@@ -468,10 +495,11 @@ def world(scenario_file: Path, zenoh_endpoint: str, zenoh_config: Path | None, f
     from mass_fleet.world.vehicle_control import VehicleControl
 
     _logging(log_level)
-    client_endpoint(zenoh_endpoint, loopback_only=False, config_file=zenoh_config)  # a bad file stops here
+    secrets = load_secrets(secrets_dir, warn=_warn)
+    tls = _client_tls(secrets, zenoh_endpoint, "world")
+    client_endpoint(zenoh_endpoint, loopback_only=False, config_file=zenoh_config, tls=tls)  # a bad file stops here
     scenario = load_scenario(scenario_file, overrides)
     control = VehicleControl(vehicles_control) if vehicles_control else None
-    secrets = load_secrets(secrets_dir, warn=_warn)
     auth = secrets.credentials("world") if secrets else None
 
     def stop(signum: int, _frame: object) -> None:
@@ -480,7 +508,8 @@ def world(scenario_file: Path, zenoh_endpoint: str, zenoh_config: Path | None, f
     signal.signal(signal.SIGTERM, stop)  # the supervisor stops us so: still write world.json
     signal.signal(signal.SIGINT, stop)
     try:
-        with ZenohBus.open(client_endpoint(zenoh_endpoint, auth, loopback_only=False, config_file=zenoh_config)) as bus:
+        with ZenohBus.open(client_endpoint(zenoh_endpoint, auth, loopback_only=False, config_file=zenoh_config,
+                                           tls=tls)) as bus:
             record = run_world(scenario, bus, fleet or scenario.name, clock, control, out_dir)  # type: ignore[arg-type]
     except WorldStopped as exc:
         click.echo(f"world: stopped by {exc}; world.json written", err=True)
@@ -521,7 +550,8 @@ def sitl(autopilot: str, scenario_file: Path, overrides: tuple[str, ...]) -> Non
 @main.command()
 @click.option("--listen", "listen", multiple=True, default=["tcp/127.0.0.1:7447"], show_default=True,
               callback=_typed_endpoints,
-              help="Endpoint(s) to listen on, tcp/ADDRESS:PORT (repeatable); for agents on other machines "
+              help="Endpoint(s) to listen on, tcp/ADDRESS:PORT or, with --secrets, tls/ADDRESS:PORT (repeatable; "
+                   "all of one kind); for agents on other machines "
                    "give this machine's address on their network (never 0.0.0.0).")
 @zenoh_config_option
 @secrets_option
@@ -532,7 +562,8 @@ def router(listen: tuple[str, ...], zenoh_config: Path | None, secrets_dir: Path
     import signal
     import threading
 
-    from mass_fleet.comms.zenoh_config import ZenohEndpoint, open_session
+    from mass_fleet.comms.zenoh_config import ZenohEndpoint, endpoint_host, open_session
+    from mass_fleet.comms.zenoh_tls import is_tls
     from mass_fleet.security import load_secrets
 
     _logging(log_level)
@@ -540,11 +571,18 @@ def router(listen: tuple[str, ...], zenoh_config: Path | None, secrets_dir: Path
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     secrets = load_secrets(secrets_dir, warn=_warn)
     access = secrets.router_access() if secrets else None
+    tls = None
+    if secrets is not None and any(is_tls(e) for e in listen):
+        tls = secrets.router_tls(tuple(endpoint_host(e) for e in listen if is_tls(e)))
+    elif secrets is not None and secrets.has_tls:
+        _warn(f"listening on {', '.join(listen)}: the fleet's traffic is not encrypted; listen on tls/ADDRESS:PORT "
+              f"to use the TLS certificates in {secrets_dir}")
     # BusConnectError names the endpoints: e.g. an address this machine does not have, or a port in use
     session = open_session(ZenohEndpoint(mode="router", listen=tuple(listen), loopback_only=False, access=access,
-                                         config_file=None if zenoh_config is None else str(zenoh_config)))
+                                         config_file=None if zenoh_config is None else str(zenoh_config), tls=tls))
     click.echo(f"router listening on {', '.join(listen)}" + (" (users and access control from "
-               f"{secrets_dir})" if secrets else ""), err=True)
+               f"{secrets_dir}" + ("; TLS, client certificates required" if tls else "") + ")" if secrets else ""),
+               err=True)
     try:
         while not stop.wait(0.5):
             pass

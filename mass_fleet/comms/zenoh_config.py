@@ -6,11 +6,13 @@ Rules enforced here, for every config (so no caller can forget them):
 - multicast scouting is off;
 - ``listen`` is always set explicitly (Zenoh's defaults listen on ``tcp/[::]:7447`` for a router
   and ``tcp/[::]:0`` for a peer, i.e. on every interface);
-- every endpoint is ``tcp/127.0.0.1:PORT`` (or ``udp/``) unless ``loopback_only=False``;
+- every endpoint is ``tcp/127.0.0.1:PORT`` (or ``udp/``, ``tls/``) unless ``loopback_only=False``;
 - even then, never a wildcard (``0.0.0.0``, ``[::]``: every interface), multicast or broadcast
   address: a fleet across machines names the one address each process listens on or dials;
 - gossip is off for clients; for peers it is opt-in (``gossip=True``), because a peer mesh learns
-  other peers' locators from the router and then dials them, i.e. beyond its explicit endpoints.
+  other peers' locators from the router and then dials them, i.e. beyond its explicit endpoints;
+- ``tls/`` endpoints come with a :class:`ZenohTls` identity and then are the only kind: mutual
+  TLS, the router's name checked (zenoh_tls.py), so no session of a TLS fleet is unencrypted.
 
 Across machines (docs/multi_machine.md) the command line passes ``loopback_only=False`` for an
 endpoint the user typed (``mass-fleet router --listen``, ``agent``/``world --zenoh``); defaults and
@@ -20,7 +22,7 @@ A user's zenoh config file (``--zenoh-config FILE`` or ``ZENOH_CONFIG``; :func:`
 is the base the endpoint's settings go on top of: it may tune anything else (transport queues
 and lease, timestamping, shared memory, ...). It must leave out what the command line decides
 (:data:`COMMAND_LINE_KEYS`: mode, connect and listen endpoints, gossip, auth, access control, the
-session id), must not turn on multicast scouting or plugin loading, and is refused, naming the
+session id, the TLS certificates and checks), must not turn on multicast scouting or plugin loading, and is refused, naming the
 file and the key, where it does. After the merge :func:`check_merged` checks the rules above on
 the result, for every config.
 
@@ -36,7 +38,9 @@ dictionary file (``transport/auth/usrpwd``); anything else cannot even open a se
 ``writers`` it also enables ``access_control`` keyed on those user names: everyone may
 subscribe under ``readable``, each user may put (and declare liveliness tokens) only on its own
 key expressions, everything else is denied. The router's own in-process session is not subject
-to it.
+to it. Over TLS each subject also names the certificate's common name
+(``cert_common_names``, which zenoh ANDs with ``usernames``): a session must hold both the
+password and the certificate of a role to act as it.
 """
 
 from __future__ import annotations
@@ -53,6 +57,7 @@ import zenoh
 
 from mass_fleet.addresses import not_one_address
 from mass_fleet.comms.errors import BusConnectError, EndpointError
+from mass_fleet.comms.zenoh_tls import TLS_BASE64_KEYS, TLS_KEYS, TLS_PREFIX, ZenohTls, diagnose, is_tls, tls_settings
 
 Mode = Literal["client", "peer", "router"]
 
@@ -64,10 +69,12 @@ COMMAND_LINE_KEYS: dict[str, str] = {
     "transport/auth/usrpwd": "--secrets",
     "access_control": "--secrets",
     "id": "zenoh: each process draws its own (one file serves a whole fleet)",
+    **{f"{TLS_PREFIX}{key}": "--secrets (the fleet's TLS certificates; always mutual, names checked)"
+       for key in (*TLS_KEYS, *TLS_BASE64_KEYS)},
 }
 """What a config file must leave out, and who sets it instead."""
 
-_ENDPOINT_RE = re.compile(r"(tcp|udp)/(?P<host>\[[0-9a-fA-F:]+\]|[A-Za-z0-9.\-]+):(?P<port>[0-9]{1,5})")
+_ENDPOINT_RE = re.compile(r"(tcp|udp|tls)/(?P<host>\[[0-9a-fA-F:]+\]|[A-Za-z0-9.\-]+):(?P<port>[0-9]{1,5})")
 _LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "[::1]"})
 _USER_RE = re.compile(r"[A-Za-z0-9_.-]+")
 _PASSWORD_RE = re.compile(r"[!-~]+")
@@ -115,25 +122,32 @@ class RouterAccess:
     def of(cls, dictionary_file: str | Path, writers: Mapping[str, tuple[str, ...]] | None = None) -> RouterAccess:
         return cls(str(dictionary_file), None if writers is None else tuple(writers.items()))
 
-    def access_control(self) -> dict[str, Any] | None:
-        """zenoh's ``access_control`` section: default deny, read for all, write per user."""
+    def access_control(self, *, by_certificate: bool = False) -> dict[str, Any] | None:
+        """zenoh's ``access_control`` section: default deny, read for all, write per user.
+
+        ``by_certificate`` (a TLS router): each subject also needs the TLS certificate whose common
+        name is the user name (keygen issues one per role), so a password alone is not enough.
+        """
         if self.writers is None:
             return None
         users = [user for user, _ in self.writers]
+
+        def subject(subject_id: str, names: list[str]) -> dict[str, Any]:
+            return {"id": subject_id, "usernames": names, **({"cert_common_names": names} if by_certificate else {})}
         rules: list[dict[str, Any]] = [
             {"id": "subscribe", "permission": "allow", "flows": ["ingress"], "key_exprs": list(self.readable),
              "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]},
             {"id": "deliver", "permission": "allow", "flows": ["egress"], "key_exprs": list(self.readable),
              "messages": list(_ACL_MESSAGES)},
         ]
-        subjects: list[dict[str, Any]] = [{"id": "fleet", "usernames": users}]
+        subjects: list[dict[str, Any]] = [subject("fleet", users)]
         policies: list[dict[str, Any]] = [{"rules": ["subscribe", "deliver"], "subjects": ["fleet"]}]
         for k, (user, keys) in enumerate(self.writers):
             if not keys:
                 continue
             rules.append({"id": f"write-{k}", "permission": "allow", "flows": ["ingress"], "key_exprs": list(keys),
                           "messages": ["put", "delete", "liveliness_token"]})
-            subjects.append({"id": f"user-{k}", "usernames": [user]})
+            subjects.append(subject(f"user-{k}", [user]))
             policies.append({"rules": [f"write-{k}"], "subjects": [f"user-{k}"]})
         return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
                 "policies": policies}
@@ -158,6 +172,9 @@ class ZenohEndpoint:
     """Routers only: who may open a session, and what each may publish; None = anyone, anything."""
     config_file: str | None = None
     """A user's zenoh config file (JSON5, JSON or YAML) under these settings; None = zenoh's defaults."""
+    tls: ZenohTls | None = None
+    """This process's certificate, key and the fleet CA; needed by ``tls/`` endpoints, and then every
+    endpoint must be ``tls/`` (mutual TLS, the router's name checked)."""
 
     def __post_init__(self) -> None:
         if self.mode not in ("client", "peer", "router"):
@@ -176,6 +193,13 @@ class ZenohEndpoint:
             raise EndpointError("gossip=True only applies to mode='peer'")
         if self.access is not None and self.mode != "router":
             raise EndpointError("access only applies to mode='router'")
+        endpoints = (*self.connect, *self.listen)
+        if self.tls is None and (plain := [e for e in endpoints if is_tls(e)]):
+            raise EndpointError(f"zenoh endpoint {plain[0]!r} is tls/ but no TLS certificate was given "
+                                "(--secrets DIR with the fleet's certificates: mass-fleet keygen)")
+        if self.tls is not None and (plain := [e for e in endpoints if not is_tls(e)]):
+            raise EndpointError(f"zenoh endpoint {plain[0]!r} is not tls/: with the fleet's TLS certificates "
+                                "every endpoint is tls/HOST:PORT (a tcp/ one would carry the fleet unencrypted)")
         if self.config_file is not None:
             object.__setattr__(self, "config_file", str(self.config_file))
             read_config_file(self.config_file)  # refuse a bad file before anything opens
@@ -205,9 +229,12 @@ class ZenohEndpoint:
             _set(config, "transport/auth/usrpwd/password", self.auth.password)
         if self.access is not None:
             _set(config, "transport/auth/usrpwd/dictionary_file", self.access.dictionary_file)
-            acl = self.access.access_control()
+            acl = self.access.access_control(by_certificate=self.tls is not None)
             if acl is not None:
                 _set(config, "access_control", acl)
+        if self.tls is not None:
+            for key, value in tls_settings(self.tls).items():
+                _set(config, TLS_PREFIX + key, value)
         check_merged(config, self)
         return config
 
@@ -219,14 +246,19 @@ def open_session(endpoint: ZenohEndpoint) -> zenoh.Session:
     supervisor's sessions (:meth:`ZenohBus.open <mass_fleet.comms.zenoh_bus.ZenohBus.open>`), the
     supervisor's in-process router and ``mass-fleet router``. Raises :class:`BusConnectError`
     (its cause is zenoh's error) if the session cannot be opened: no router answers, or a router
-    cannot listen where asked.
+    cannot listen where asked. Over TLS the message adds what :func:`~mass_fleet.comms.zenoh_tls.diagnose`
+    finds (zenoh itself only says it could not connect).
     """
     try:
         return zenoh.open(endpoint.to_config())
     except zenoh.ZError as exc:
         where = (f"the zenoh router on {', '.join(endpoint.listen)}" if endpoint.mode == "router"
-                 else f"zenoh session ({endpoint})")
-        raise BusConnectError(f"cannot open {where}: {exc}") from exc
+                 else f"zenoh {endpoint.mode} session ({', '.join(endpoint.connect) or 'no connect endpoint'}"
+                      f"{', as ' + endpoint.auth.user if endpoint.auth else ''})")
+        why = ""
+        if endpoint.tls is not None and endpoint.mode != "router" and endpoint.connect:
+            why = f" (TLS: {diagnose(endpoint.connect[0], endpoint.tls)})"
+        raise BusConnectError(f"cannot open {where}: {_one_line(exc)}{why}") from exc
 
 
 def router_config(listen: Sequence[str], *, loopback_only: bool = True,
@@ -241,11 +273,11 @@ def router_config(listen: Sequence[str], *, loopback_only: bool = True,
 
 
 def client_endpoint(connect: str, auth: ZenohAuth | None = None, *, loopback_only: bool = True,
-                    config_file: str | Path | None = None) -> ZenohEndpoint:
-    """The usual per-process endpoint: a client of the router at ``connect`` (authenticated with ``auth``),
-    on the user's ``config_file`` if given."""
+                    config_file: str | Path | None = None, tls: ZenohTls | None = None) -> ZenohEndpoint:
+    """The usual per-process endpoint: a client of the router at ``connect`` (authenticated with ``auth``,
+    and with ``tls`` for a ``tls/`` endpoint), on the user's ``config_file`` if given."""
     return ZenohEndpoint(mode="client", connect=(connect,), auth=auth, loopback_only=loopback_only,
-                         config_file=None if config_file is None else str(config_file))
+                         config_file=None if config_file is None else str(config_file), tls=tls)
 
 
 def read_config_file(path: str | Path) -> zenoh.Config:
@@ -294,6 +326,9 @@ def check_merged(config: zenoh.Config, endpoint: ZenohEndpoint) -> None:
     }
     if endpoint.mode == "router":
         expected["scouting/gossip/autoconnect"] = {"router": [], "peer": []}
+    if endpoint.tls is not None:
+        expected.update({TLS_PREFIX + key: value for key, value in tls_settings(endpoint.tls).items()})
+        expected.update({TLS_PREFIX + key: None for key in TLS_BASE64_KEYS})
     for key, value in expected.items():
         if (got := _get(config, key)) != value:
             raise EndpointError(f"{source} breaks a rule: {key} is {json.dumps(got)}, must be {json.dumps(value)}")
@@ -304,13 +339,13 @@ def check_merged(config: zenoh.Config, endpoint: ZenohEndpoint) -> None:
 
 
 def check_endpoint(endpoint: str, *, loopback_only: bool = True) -> str:
-    """Return ``endpoint`` if it reads ``tcp|udp/<host>:<port>`` (loopback host unless allowed).
+    """Return ``endpoint`` if it reads ``tcp|udp|tls/<host>:<port>`` (loopback host unless allowed).
 
     A host that is not one address (wildcard, multicast, broadcast) is refused either way.
     """
     match = _ENDPOINT_RE.fullmatch(endpoint) if isinstance(endpoint, str) else None
     if match is None:
-        raise EndpointError(f"zenoh endpoint {endpoint!r} must look like tcp/127.0.0.1:PORT")
+        raise EndpointError(f"zenoh endpoint {endpoint!r} must look like tcp/127.0.0.1:PORT (or tls/, udp/)")
     if int(match["port"]) > 65535:
         raise EndpointError(f"zenoh endpoint {endpoint!r}: port must be at most 65535")
     if (why := not_one_address(match["host"])) is not None:
@@ -320,8 +355,16 @@ def check_endpoint(endpoint: str, *, loopback_only: bool = True) -> str:
     return endpoint
 
 
-def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
-    """``tcp/<host>:<port>`` with a port that was free a moment ago (bind to 0, then release).
+def endpoint_host(endpoint: str) -> str:
+    """The host of a ``tcp|udp|tls/<host>:<port>`` endpoint (as written: ``[::1]`` keeps its brackets)."""
+    match = _ENDPOINT_RE.fullmatch(check_endpoint(endpoint, loopback_only=False))
+    assert match is not None
+    return match["host"]
+
+
+def free_tcp_endpoint(host: str = "127.0.0.1", *, scheme: str = "tcp") -> str:
+    """``tcp/<host>:<port>`` with a port that was free a moment ago (bind to 0, then release);
+    ``scheme="tls"`` gives ``tls/<host>:<port>`` (TLS runs on a TCP port).
 
     Zenoh 1.10's Python API does not report the port a ``:0`` listener got, so a process that
     others must dial picks a free port this way. Another process could take it in between; the
@@ -330,7 +373,7 @@ def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
         sock.bind((host, 0))
         port = sock.getsockname()[1]
-    return f"tcp/{host}:{port}"
+    return f"{scheme}/{host}:{port}"
 
 
 def _set(config: zenoh.Config, key: str, value: object) -> None:

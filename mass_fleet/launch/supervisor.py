@@ -54,6 +54,7 @@ from mass_fleet.terminal import Console, make_console, rich_available
 if TYPE_CHECKING:
     from mass_fleet.comms.zenoh_bus import ZenohBus
     from mass_fleet.comms.zenoh_config import ZenohAuth
+    from mass_fleet.comms.zenoh_tls import ZenohTls
     from mass_fleet.security.secrets import FleetSecrets
 
 _log = logging.getLogger(__name__)
@@ -185,7 +186,9 @@ async def run_fleet_async(scenario_path: str | Path, overrides: Sequence[str], c
     :class:`~mass_fleet.security.SecretsError` for unusable ``secrets_dir`` and
     :class:`~mass_fleet.launch.errors.LaunchError` for an unusable ``out_dir``, all before anything
     starts; every later failure is reported in the outcome instead. With ``secrets_dir`` the
-    vehicles and companions sign MAVLink and every Zenoh session must authenticate.
+    vehicles and companions sign MAVLink and every Zenoh session must authenticate; if it holds
+    the fleet's TLS certificates, the in-process router listens on ``tls/127.0.0.1:PORT`` (mutual
+    TLS) and every child dials that.
     """
     if clock not in ("realtime", "lockstep"):
         raise LaunchError(f"clock {clock!r} must be realtime or lockstep")
@@ -210,6 +213,9 @@ async def run_fleet_async(scenario_path: str | Path, overrides: Sequence[str], c
 
     secrets = load_secrets(secrets_dir, fleet_agents=scenario.fleet.agent_count,
                            own_router=options.zenoh_router is None)
+    if options.zenoh_router is not None and options.zenoh_router.startswith("tls/") and not (secrets and secrets.has_tls):
+        raise LaunchError(f"--zenoh-router {options.zenoh_router} is TLS: give --secrets DIR with the fleet's TLS "
+                          "certificates (mass-fleet keygen)")
     out = prepare_out_dir(Path(out_dir))
     run = _FleetRun(scenario, Path(scenario_path).absolute(), tuple(overrides), clock, out, secrets, options,
                     commands or FleetCommands(), console or make_console())
@@ -312,7 +318,8 @@ class _FleetRun:
         if self.options.zenoh_router is not None:
             self.endpoint = self.options.zenoh_router
             auth = self.secrets.credentials("supervisor") if self.secrets else None
-            self.bus = await asyncio.to_thread(_open_client, self.endpoint, auth, self.options.zenoh_config)
+            tls = self.secrets.zenoh_tls("supervisor") if self.secrets and self.endpoint.startswith("tls/") else None
+            self.bus = await asyncio.to_thread(_open_client, self.endpoint, auth, self.options.zenoh_config, tls)
         else:
             self.endpoint, self.bus = await asyncio.to_thread(_open_router, 5, self.secrets, self.options.zenoh_config)
         self.view = FleetView(self.bus, self.fleet, self.agent_count)
@@ -603,31 +610,35 @@ def _open_router(attempts: int = 5, secrets: FleetSecrets | None = None,
 
     With fleet secrets, only the fleet's users may connect, each publishing only on its own keys
     (the supervisor works over this very session, which access control does not restrict; a
-    supervisor on an external router authenticates as ``supervisor``).
+    supervisor on an external router authenticates as ``supervisor``). With their TLS
+    certificates it listens on ``tls/`` and admits only clients holding a fleet certificate.
     """
     from mass_fleet.comms.errors import BusConnectError
     from mass_fleet.comms.zenoh_bus import ZenohBus
     from mass_fleet.comms.zenoh_config import ZenohEndpoint, free_tcp_endpoint
 
     access = secrets.router_access() if secrets is not None else None
+    tls = secrets.router_tls(("127.0.0.1",)) if secrets is not None and secrets.has_tls else None
     last: BaseException | None = None
     for _ in range(attempts):
-        endpoint = free_tcp_endpoint()
+        endpoint = free_tcp_endpoint(scheme="tcp" if tls is None else "tls")
         try:
-            return endpoint, ZenohBus.open(ZenohEndpoint(mode="router", listen=(endpoint,), access=access,
+            return endpoint, ZenohBus.open(ZenohEndpoint(mode="router", listen=(endpoint,), access=access, tls=tls,
                                                          config_file=None if config_file is None else str(config_file)))
         except BusConnectError as exc:
             last = exc.__cause__
     raise LaunchError(f"cannot open the zenoh router on 127.0.0.1: {last}")
 
 
-def _open_client(endpoint: str, auth: ZenohAuth | None = None, config_file: Path | None = None) -> ZenohBus:
-    """A client session of an outside router (``mass-fleet router``), authenticated with ``auth`` if given."""
+def _open_client(endpoint: str, auth: ZenohAuth | None = None, config_file: Path | None = None,
+                 tls: ZenohTls | None = None) -> ZenohBus:
+    """A client session of an outside router (``mass-fleet router``), authenticated with ``auth``
+    (and ``tls``, for a ``tls/`` endpoint) if given."""
     from mass_fleet.comms.errors import BusConnectError
     from mass_fleet.comms.zenoh_bus import ZenohBus
     from mass_fleet.comms.zenoh_config import client_endpoint
 
     try:
-        return ZenohBus.open(client_endpoint(endpoint, auth, loopback_only=False, config_file=config_file))
+        return ZenohBus.open(client_endpoint(endpoint, auth, loopback_only=False, config_file=config_file, tls=tls))
     except BusConnectError as exc:
         raise LaunchError(f"cannot reach the zenoh router at {endpoint}: {exc.__cause__}") from None

@@ -5,12 +5,15 @@ One user per process: ``agent-<i>``, ``world``, ``supervisor``. The router's acc
 (its state, status and liveliness token), the world only on the truth and clock keys, and the
 supervisor nothing; everyone may subscribe under ``mass/**``. The fleet id is random per run,
 so it is a wildcard here.
+
+Over TLS the router is a role too (``router``): it has a certificate, but no Zenoh user.
 """
 
 from __future__ import annotations
 
 WORLD_ROLE = "world"
 SUPERVISOR_ROLE = "supervisor"
+ROUTER_ROLE = "router"
 
 
 def agent_role(agent_id: int) -> str:
@@ -21,6 +24,11 @@ def agent_role(agent_id: int) -> str:
 def fleet_roles(agent_count: int) -> tuple[str, ...]:
     """Every role of a fleet of ``agent_count`` agents."""
     return (*(agent_role(i) for i in range(1, agent_count + 1)), WORLD_ROLE, SUPERVISOR_ROLE)
+
+
+def certificate_roles(agent_count: int) -> tuple[str, ...]:
+    """Every role that gets a TLS certificate: the Zenoh users, then the router."""
+    return (*fleet_roles(agent_count), ROUTER_ROLE)
 
 
 def writable_keys(role: str) -> tuple[str, ...]:

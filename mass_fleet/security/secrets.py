@@ -6,9 +6,15 @@ Layout::
     mavlink-signing-key.bin   MAVLink signing key, PX4's key-file format (keyfile.py)
     zenoh-users.txt           the router's dictionary: one ``user:password`` line per role
     zenoh-<role>.cred         one role's own ``user:password`` line (agent-1, ..., world, supervisor)
+    zenoh-ca.pem              the fleet CA's certificate (TLS; tls.py)
+    zenoh-ca.key              the CA's private key: only the machine that issues certificates needs it
+    zenoh-<role>.pem          one role's TLS certificate (the roles above and ``router``)
+    zenoh-<role>.key          its private key
 
 A machine needs only its part: a companion the manifest, the key file and its own
-``zenoh-agent-<i>.cred``; the router host the dictionary. So the loader checks every file that
+``zenoh-agent-<i>.cred`` (and, over TLS, ``zenoh-ca.pem`` and its ``zenoh-agent-<i>.pem/.key``);
+the router host the dictionary (and the CA and the router's certificate and key). A directory
+made before TLS (no ``zenoh-ca.pem``) still loads: its fleet runs over ``tcp/``. So the loader checks every file that
 is present and raises only when a missing one is asked for. Files readable by group or others
 give a warning (logged and in ``warnings``), as ssh does, not an error.
 """
@@ -25,19 +31,32 @@ from typing import Any
 
 from mass_fleet.comms.errors import EndpointError
 from mass_fleet.comms.zenoh_config import RouterAccess, ZenohAuth
+from mass_fleet.comms.zenoh_tls import ZenohTls
 from mass_fleet.security.keyfile import KEY_FILE_NAME, SecretsError, SigningKey
-from mass_fleet.security.roles import agent_role, fleet_roles, writable_keys
+from mass_fleet.security.roles import ROUTER_ROLE, agent_role, certificate_roles, fleet_roles, writable_keys
 
 _log = logging.getLogger(__name__)
 
 SCHEMA = "mass-fleet/secrets/1"
 MANIFEST_NAME = "fleet-secrets.json"
 DICTIONARY_NAME = "zenoh-users.txt"
+CA_CERT_NAME = "zenoh-ca.pem"
+CA_KEY_NAME = "zenoh-ca.key"
 
 
 def credential_name(role: str) -> str:
     """``zenoh-<role>.cred``."""
     return f"zenoh-{role}.cred"
+
+
+def certificate_name(role: str) -> str:
+    """``zenoh-<role>.pem``."""
+    return f"zenoh-{role}.pem"
+
+
+def private_key_name(role: str) -> str:
+    """``zenoh-<role>.key``."""
+    return f"zenoh-{role}.key"
 
 
 def parse_credential_line(line: str, where: str) -> ZenohAuth:
@@ -59,6 +78,8 @@ class FleetSecrets:
     agent_count: int
     roles: tuple[str, ...]
     warnings: tuple[str, ...] = ()
+    router_names: tuple[str, ...] = ()
+    """What the router's TLS certificate names, as keygen wrote it in the manifest (empty before TLS)."""
     _signing_key: SigningKey | None = field(default=None, repr=False)
     _credentials: dict[str, ZenohAuth] = field(default_factory=dict, repr=False)
     _dictionary: dict[str, ZenohAuth] | None = field(default=None, repr=False)
@@ -91,7 +112,10 @@ class FleetSecrets:
             for role, auth in credentials.items():
                 if dictionary[role].password != auth.password:
                     raise SecretsError(f"{root / credential_name(role)}: password differs from {root / DICTIONARY_NAME}")
-        return cls(root, agent_count, roles, tuple(warnings), signing_key, credentials, dictionary)
+        names = manifest.get("tls_router_names", [])
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise SecretsError(f"{root / MANIFEST_NAME}: tls_router_names must be a list of names")
+        return cls(root, agent_count, roles, tuple(warnings), tuple(names), signing_key, credentials, dictionary)
 
     @property
     def signing_key_file(self) -> Path:
@@ -115,6 +139,39 @@ class FleetSecrets:
 
     def agent_credentials(self, agent_id: int) -> ZenohAuth:
         return self.credentials(agent_role(agent_id))
+
+    @property
+    def has_tls(self) -> bool:
+        """Whether the directory holds the fleet CA (made by a keygen with TLS)."""
+        return (self.directory / CA_CERT_NAME).exists()
+
+    def zenoh_tls(self, role: str) -> ZenohTls:
+        """``role``'s TLS identity (CA, certificate, key), checked: issued by the CA, valid now, the key its own."""
+        from mass_fleet.security.tls import check_identity
+
+        roles = certificate_roles(self.agent_count)
+        if role not in roles:
+            raise SecretsError(f"{self.directory} has no TLS role {role!r} (it was made for {', '.join(roles)})")
+        if not self.has_tls:
+            raise SecretsError(f"no fleet CA {self.directory / CA_CERT_NAME}: these secrets have no TLS certificates "
+                               f"(make new ones with `mass-fleet keygen {self.directory} --force`, or dial tcp/)")
+        ca, cert, key = (self.directory / name for name in (CA_CERT_NAME, certificate_name(role), private_key_name(role)))
+        check_identity(ca, cert, key, role)
+        return ZenohTls(str(ca), str(cert), str(key))
+
+    def router_tls(self, hosts: tuple[str, ...] = ()) -> ZenohTls:
+        """The router's TLS identity, once its certificate names every one of ``hosts`` (the
+        addresses it listens on: a client dialling a name the certificate lacks refuses it)."""
+        from mass_fleet.security.tls import certificate_names, names_host, read_certificate
+
+        tls = self.zenoh_tls(ROUTER_ROLE)
+        names = certificate_names(read_certificate(Path(tls.certificate)))
+        missing = [host for host in hosts if not names_host(names, host)]
+        if missing:
+            raise SecretsError(f"{tls.certificate} names {', '.join(names)}, not {', '.join(missing)}: clients dialling "
+                               f"it there would refuse the router (make the secrets with `mass-fleet keygen "
+                               f"{self.directory} --router-address {missing[0].strip('[]')} --force`)")
+        return tls
 
     def router_access(self, *, access_control: bool = True) -> RouterAccess:
         """The router's dictionary, and (by default) each role's publish rights."""
@@ -143,6 +200,10 @@ class FleetSecrets:
             self.router_access()
         else:
             self.credentials("supervisor")
+        if self.has_tls:
+            for role in ("world", *(agent_role(i) for i in range(1, agent_count + 1)),
+                         ROUTER_ROLE if own_router else "supervisor"):
+                self.zenoh_tls(role)
 
 
 def load_secrets(directory: str | Path | None, *, fleet_agents: int | None = None, own_router: bool = True,

@@ -122,7 +122,7 @@ def test_that_opening_a_client_with_no_router_fails_with_a_connect_error() -> No
 
     endpoint = free_tcp_endpoint()
     # when / then opening fails fast with our error type
-    with pytest.raises(BusConnectError, match="cannot open zenoh session"):
+    with pytest.raises(BusConnectError, match="cannot open zenoh client session"):
         ZenohBus.open(ZenohEndpoint(mode="client", connect=(endpoint,)))
 
 

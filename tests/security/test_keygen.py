@@ -28,11 +28,13 @@ def test_that_keygen_writes_every_secret_owner_only(tmp_path: Path) -> None:
     target = tmp_path / "secrets"
     # when `mass-fleet keygen DIR --agents 2` runs
     result = CliRunner().invoke(main, ["keygen", str(target), "--agents", "2"])
-    # then it succeeds and writes the manifest, the key, the router dictionary and one credential per role
+    # then it succeeds and writes the manifest, the key, the router dictionary and one credential per role,
+    # and the fleet CA with one certificate and key per role and the router
     assert result.exit_code == 0, result.output
     names = sorted(p.name for p in target.iterdir())
     assert names == sorted(["fleet-secrets.json", "mavlink-signing-key.bin", "zenoh-users.txt",
-                            *(f"zenoh-{role}.cred" for role in ROLES)])
+                            *(f"zenoh-{role}.cred" for role in ROLES), "zenoh-ca.pem", "zenoh-ca.key",
+                            *(f"zenoh-{role}.{ext}" for role in [*ROLES, "router"] for ext in ("pem", "key"))])
     # and every file is 0600 in a 0700 directory
     assert _mode(target) == 0o700
     assert {name: _mode(target / name) for name in names} == {name: 0o600 for name in names}

@@ -68,11 +68,18 @@ def test_that_a_signed_authenticated_lockstep_fleet_completes_with_no_signing_re
           f"vehicles received (signed, unsigned): {frames}")
     processes = json.loads((out / "run.json").read_text())["processes"]
     assert all(("--signing-key" if p["role"] == "sim-vehicles" else "--secrets") in p["argv"] for p in processes)
+    # and the world and every companion dialled the supervisor's router over TLS (keygen made certificates)
+    dialled = [p["argv"][p["argv"].index("--zenoh") + 1] for p in processes if p["role"] in ("agent", "world")]
+    assert len(dialled) == 3 and all(e.startswith("tls/127.0.0.1:") for e in dialled), dialled
 
 
-def test_that_a_signed_fleet_runs_through_an_outside_secured_router(tmp_path: Path, fleet_secrets: FleetSecrets) -> None:
-    # given `mass-fleet router --secrets DIR` as its own process
-    router = RouterProcess(free_tcp_endpoint(), str(fleet_secrets.directory))
+@pytest.mark.parametrize("scheme", ["tcp", "tls"])
+def test_that_a_signed_fleet_runs_through_an_outside_secured_router(tmp_path: Path, fleet_secrets: FleetSecrets,
+                                                                   scheme: str) -> None:
+    # given `mass-fleet router --listen tcp/...|tls/... --secrets DIR` as its own process
+    router = RouterProcess(free_tcp_endpoint(scheme=scheme), str(fleet_secrets.directory))
+    assert any(("TLS, client certificates required" in line) == (scheme == "tls") for line in router.lines
+               if line.startswith("router listening on")), router.lines
     try:
         # when `mass-fleet up --zenoh-router EP --secrets DIR` runs (the supervisor logs in as supervisor)
         out = tmp_path / "run"
