@@ -244,7 +244,8 @@ def sweep(scenario_file: Path, seeds: int, overrides: tuple[str, ...], grid_spec
               help="ArduCopter parameter defaults [default: Tools/autotest/default_params/copter.parm of its tree].")
 @click.option("--zenoh-router", default=None, metavar="ENDPOINT",
               callback=lambda ctx, param, value: value if value is None else _typed_endpoints(ctx, param, value),
-              help="Connect through this Zenoh router (mass-fleet router, tcp/HOST:PORT or tls/HOST:PORT, HOST possibly another "
+              help="Connect through this Zenoh router (mass-fleet router, tcp/HOST:PORT or tls/HOST:PORT, "
+                   "HOST possibly another "
                    "machine) instead of one inside this process.")
 @zenoh_config_option
 @click.option("--gcs", "gcs_url", default=None, metavar="URL",

@@ -22,9 +22,9 @@ A user's zenoh config file (``--zenoh-config FILE`` or ``ZENOH_CONFIG``; :func:`
 is the base the endpoint's settings go on top of: it may tune anything else (transport queues
 and lease, timestamping, shared memory, ...). It must leave out what the command line decides
 (:data:`COMMAND_LINE_KEYS`: mode, connect and listen endpoints, gossip, auth, access control, the
-session id, the TLS certificates and checks), must not turn on multicast scouting or plugin loading, and is refused, naming the
-file and the key, where it does. After the merge :func:`check_merged` checks the rules above on
-the result, for every config.
+session id, the TLS certificates and checks), must not turn on multicast scouting or plugin
+loading, and is refused, naming the file and the key, where it does. After the merge
+:func:`check_merged` checks the rules above on the result, for every config.
 
 Recommended single-machine layout: one router (``router_config``, ``mass-fleet router``, or the
 supervisor's own session in router mode) listens on ``tcp/127.0.0.1:<port>``; every agent, the

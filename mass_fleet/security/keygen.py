@@ -16,8 +16,8 @@ from pathlib import Path
 
 from mass_fleet.security.keyfile import KEY_BYTES, KEY_FILE_NAME, SecretsError, SigningKey, signing_timestamp
 from mass_fleet.security.roles import ROUTER_ROLE, certificate_roles, fleet_roles
-from mass_fleet.security.secrets import (CA_CERT_NAME, CA_KEY_NAME, DICTIONARY_NAME, MANIFEST_NAME, SCHEMA, FleetSecrets,
-                                         certificate_name, credential_name, private_key_name)
+from mass_fleet.security.secrets import (CA_CERT_NAME, CA_KEY_NAME, DICTIONARY_NAME, MANIFEST_NAME, SCHEMA,
+                                         FleetSecrets, certificate_name, credential_name, private_key_name)
 
 PASSWORD_BYTES = 24
 """urlsafe base64 of 24 random bytes: 32 characters, no ':' (the dictionary's separator)."""

@@ -155,7 +155,8 @@ class FleetSecrets:
         if not self.has_tls:
             raise SecretsError(f"no fleet CA {self.directory / CA_CERT_NAME}: these secrets have no TLS certificates "
                                f"(make new ones with `mass-fleet keygen {self.directory} --force`, or dial tcp/)")
-        ca, cert, key = (self.directory / name for name in (CA_CERT_NAME, certificate_name(role), private_key_name(role)))
+        names = (CA_CERT_NAME, certificate_name(role), private_key_name(role))
+        ca, cert, key = (self.directory / name for name in names)
         check_identity(ca, cert, key, role)
         return ZenohTls(str(ca), str(cert), str(key))
 
@@ -168,8 +169,8 @@ class FleetSecrets:
         names = certificate_names(read_certificate(Path(tls.certificate)))
         missing = [host for host in hosts if not names_host(names, host)]
         if missing:
-            raise SecretsError(f"{tls.certificate} names {', '.join(names)}, not {', '.join(missing)}: clients dialling "
-                               f"it there would refuse the router (make the secrets with `mass-fleet keygen "
+            raise SecretsError(f"{tls.certificate} names {', '.join(names)}, not {', '.join(missing)}: "
+                               f"clients dialling it there would refuse the router (make the secrets with `mass-fleet keygen "
                                f"{self.directory} --router-address {missing[0].strip('[]')} --force`)")
         return tls
 

@@ -46,7 +46,8 @@ BACKDATE = dt.timedelta(hours=1)
 """Certificates start an hour early, so a machine whose clock is a little behind still accepts them."""
 LOOPBACK_NAMES = ("127.0.0.1", "::1", "localhost")
 """What the router's certificate always names (``mass-fleet up`` and a ground station's own world dial these)."""
-_DNS_RE = re.compile(r"(?=.{1,253}$)([A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)(\.[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*")
+_LABEL = r"[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?"
+_DNS_RE = re.compile(rf"(?=.{{1,253}}$){_LABEL}(\.{_LABEL})*")
 
 
 @dataclass(frozen=True)
@@ -78,8 +79,9 @@ def make_fleet_pki(roles: Sequence[str], router_role: str, names: Sequence[str],
     """A new CA, and one certificate per role (``router_role``'s naming ``names``), issued by it."""
     start = (now or dt.datetime.now(dt.timezone.utc)) - BACKDATE
     ca_key = ec.generate_private_key(ec.SECP256R1())
+    ca_id = f"{x509.random_serial_number():x}"[:16]  # tells two fleets' CAs apart in an error message
     ca_name = x509.Name([x509.NameAttribute(NameOID.ORGANIZATION_NAME, "mass-fleet"),
-                         x509.NameAttribute(NameOID.COMMON_NAME, f"mass-fleet fleet CA {x509.random_serial_number():x}"[:64])])
+                         x509.NameAttribute(NameOID.COMMON_NAME, f"mass-fleet fleet CA {ca_id}")])
     ca = (x509.CertificateBuilder().subject_name(ca_name).issuer_name(ca_name).public_key(ca_key.public_key())
           .serial_number(x509.random_serial_number()).not_valid_before(start)
           .not_valid_after(start + dt.timedelta(days=CA_DAYS))
@@ -125,8 +127,8 @@ def check_identity(ca_file: Path, cert_file: Path, key_file: Path, role: str,
         raise SecretsError(f"{cert_file}: not issued by the fleet CA {ca_file} (made by another keygen?)") from None
     for path, one in ((ca_file, ca), (cert_file, cert)):
         if not one.not_valid_before_utc <= when <= one.not_valid_after_utc:
-            raise SecretsError(f"{path}: valid {one.not_valid_before_utc:%Y-%m-%d} to {one.not_valid_after_utc:%Y-%m-%d}, "
-                               f"not now (make new secrets: mass-fleet keygen --force)")
+            raise SecretsError(f"{path}: valid {one.not_valid_before_utc:%Y-%m-%d} to "
+                               f"{one.not_valid_after_utc:%Y-%m-%d}, not now (make new secrets: mass-fleet keygen --force)")
     common = [a.value for a in cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)]
     if common != [role]:
         raise SecretsError(f"{cert_file}: certificate of {', '.join(map(str, common)) or 'nobody'}, expected {role!r}")

@@ -192,3 +192,20 @@ def test_that_a_config_file_cannot_set_what_tls_checks(tmp_path: Path, fleet_sec
     path.write_text("{ transport: { link: { tls: { so_sndbuf: 65536 } } } }")
     config = client_endpoint("tls/127.0.0.1:27447", config_file=path, tls=fleet_secrets.zenoh_tls("agent-1")).to_config()
     assert json.loads(config.get_json("transport/link/tls/so_sndbuf")) == 65536
+
+
+def test_that_a_client_refuses_a_router_whose_certificate_does_not_name_the_dialled_host(
+        fleet_secrets: FleetSecrets) -> None:
+    # given the fleet's router listening on 127.0.0.2, a host its certificate does not name (only
+    # `mass-fleet router`'s own check would have stopped this)
+    endpoint = free_tcp_endpoint("127.0.0.2", scheme="tls")
+    session = open_session(ZenohEndpoint(mode="router", listen=(endpoint,), loopback_only=False,
+                                         tls=fleet_secrets.zenoh_tls("router")))
+    try:
+        # when agent 1 dials it there, then its name check refuses the router, saying why
+        with pytest.raises(BusConnectError, match=r"failed this client's check against .*zenoh-ca.pem: IP address "
+                                                  r"mismatch, certificate is not valid for '127.0.0.2'"):
+            open_session(client_endpoint(endpoint, fleet_secrets.agent_credentials(1), loopback_only=False,
+                                         tls=fleet_secrets.zenoh_tls("agent-1")))
+    finally:
+        session.close()
