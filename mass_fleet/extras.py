@@ -2,7 +2,7 @@
 
 ``pip install mass-fleet`` is what a companion computer runs (``mass-fleet agent``): numpy,
 pymavlink, Zenoh, YAML, pydantic and click. The extras add the rest: ``sim`` the simulator's
-compiled kernels (numba), ``report`` plots, rich terminal output and MCAP logs. Code that uses an
+compiled kernels (numba), ``report`` plots, rich terminal output, MCAP logs and PX4 ulogs. Code that uses an
 extra's library imports it where it is used, never at module import, so the base install never
 loads it; :func:`require` turns a missing one into a message that says which extra to install.
 """
@@ -16,7 +16,7 @@ from mass_fleet.errors import MassFleetError
 
 EXTRAS: dict[str, tuple[str, ...]] = {
     "sim": ("numba",),
-    "report": ("matplotlib", "PIL", "rich", "mcap"),
+    "report": ("matplotlib", "PIL", "rich", "mcap", "pyulog"),
 }
 """Each extra and the top-level modules it installs (``PIL`` is pillow)."""
 

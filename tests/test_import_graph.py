@@ -115,7 +115,7 @@ def test_that_sim_vehicles_never_imports_mass_fleet() -> None:
     assert offenders == []
 
 
-EXTRA_LIBRARIES = {"matplotlib", "PIL", "rich", "mcap"}
+EXTRA_LIBRARIES = {"matplotlib", "PIL", "rich", "mcap", "pyulog"}
 """The report extra's libraries (mass_fleet/extras.py): never imported on the companion's way."""
 
 

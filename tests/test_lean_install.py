@@ -21,7 +21,7 @@ from mass_fleet.config import load_scenario
 from mass_fleet.report.run_output import PLOT_NAMES
 from mass_fleet.sim.simulator import simulate
 
-REPORT = ("matplotlib", "PIL", "rich", "mcap", "orjson")
+REPORT = ("matplotlib", "PIL", "rich", "mcap", "orjson", "pyulog")
 SIM = ("numba", "llvmlite")
 SMALL = REPO / "tests" / "system" / "small_fleet.yaml"
 
