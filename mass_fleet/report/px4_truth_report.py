@@ -104,6 +104,40 @@ def markdown_row(c: pt.RunComparison, sim_s: float) -> str:
             f"| {c.reported.formation_rms_final_m:.2f} / {c.truth.formation_rms_final_m:.2f} |")
 
 
+def summary(comparisons: Sequence[pt.RunComparison], sim_s: float) -> list[str]:
+    """The runs' spread judged each way, how far judging on truth moved each run, and what the
+    telemetry's seeking time goes with (Pearson r over the runs)."""
+    def line(name: str, xs: list[float]) -> str:
+        a = np.array(xs)
+        return (f"{name}: mean {a.mean():.2f} s ({100 * (a.mean() - sim_s) / sim_s:+.1f} %), std {a.std(ddof=1):.2f} s, "
+                f"{a.min():.2f}-{a.max():.2f} s ({100 * (a.min() - sim_s) / sim_s:+.1f} % to {100 * (a.max() - sim_s) / sim_s:+.1f} %)")
+    runs = [c for c in comparisons if c.reported.seeking_time_s is not None and c.estimate.seeking_time_s is not None
+            and truth_time(c)[0] is not None]
+    if len(runs) < 3:
+        return []
+    reported = [float(c.reported.seeking_time_s) for c in runs]  # type: ignore[arg-type]
+    truth = [float(truth_time(c)[0]) for c in runs]  # type: ignore[arg-type]
+    moved = np.array(truth) - np.array(reported)
+    out = [f"{len(runs)} runs against the simulator's {sim_s:.2f} s",
+           line("telemetry (result.json)", reported),
+           line("ulog EKF", [float(c.estimate.seeking_time_s) for c in runs]),  # type: ignore[arg-type]
+           line("SIH truth", truth),
+           f"truth minus telemetry: mean {moved.mean():+.2f} s, std {moved.std(ddof=1):.2f} s, {moved.min():+.2f} to {moved.max():+.2f} s"]
+
+    def r(xs: list[float], ys: list[float]) -> str:
+        a, b = np.array(xs, dtype=float), np.array(ys, dtype=float)
+        if not (np.isfinite(a).all() and np.isfinite(b).all()) or a.std() == 0 or b.std() == 0:
+            return "-"
+        return f"{float(np.corrcoef(a, b)[0, 1]):+.2f}"
+    rate = [c.approach.ekf_position_rate_m_s if c.approach is not None else np.nan for c in runs]
+    taus = [c.timing.worst_neighbour_age_s if c.timing is not None and c.timing.worst_neighbour_age_s is not None
+            else np.nan for c in runs]
+    late = [float(c.timing.late_ticks) if c.timing is not None else np.nan for c in runs]
+    out.append(f"telemetry's seeking time against agent 1's approach rate r = {r(reported, rate)}, tau r = {r(reported, taus)}, "
+               f"late ticks r = {r(reported, late)}; against truth minus telemetry r = {r(reported, list(moved))}")
+    return out
+
+
 def most_moved(comparisons: Sequence[pt.RunComparison]) -> int:
     """The run whose seeking time judging on truth moved most (the first if none moved)."""
     moved = [abs(t - c.reported.seeking_time_s) if (t := truth_time(c)[0]) is not None and c.reported.seeking_time_s is not None
@@ -191,6 +225,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(MARKDOWN_HEADER)
         for c, sim_s in done:
             print(markdown_row(c, sim_s))
+        print("\n".join(["", *summary([c for c, _ in done], done[0][1])]))
         if out is not None:
             runs = [c for c, _ in done]
             plot(runs, done[0][1], out, detail=most_moved(runs))

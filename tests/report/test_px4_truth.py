@@ -164,3 +164,18 @@ def test_that_the_report_row_and_plot_show_the_recorded_run(tmp_path) -> None:
     assert row.startswith("| px4-truth-run | - | 18.24 |") and "(past the end)" in row and "| 1.19 |" in row, row
     plot([c], 17.43, tmp_path / "truth.png")
     assert (tmp_path / "truth.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_that_the_summary_gives_the_spread_each_way() -> None:
+    from mass_fleet.report.px4_truth_report import summary
+
+    # given three copies of the recorded run, one judged 1 s later on truth
+    c = pt.compare_logs(scenario(), RUN, recorded_logs())
+    later = replace(c, truth_after_end=replace(c.truth_after_end, seeking_time_s=c.truth_after_end.seeking_time_s + 1.0))
+    lines = summary([c, c, later], 17.43)
+    # then the truth's spread and how far it moved each run are there
+    assert lines[0] == "3 runs against the simulator's 17.43 s"
+    assert lines[1].startswith("telemetry (result.json): mean 18.24 s (+4.6 %), std 0.00 s")
+    # (the fixture's 5 Hz truth puts it at 19.14 s, the full log at 19.10 s)
+    assert "truth minus telemetry: mean +1.23 s" in lines[4] and "+0.90 to +1.90 s" in lines[4], lines[4]
+    assert "approach rate r = -" in lines[5]  # three equal approaches: no correlation to give
