@@ -68,13 +68,19 @@ def test_that_an_arducopter_whose_companion_is_killed_holds_and_the_fleet_goes_o
 
 PX4_SIH_RESIDUAL = 0.07
 """PX4 SIH's 4-agent run is not held to SCENARIOS.md's 1 %: over nine runs on this machine it
-reached the source in 16.34-18.18 s against the simulator's 17.43 (-6.3 % to +4.3 %), formation
-RMS 0.14-0.24 m (simulator 0.12), with no trend between commits and none with the release offset.
-ArduCopter SITL flies the same run within 0.3 %. The capture is judged on PX4's EKF position,
-whose error at rest is 0.11 m (std) and whose velocity error reaches 0.3 m/s at below 0.2 Hz
-(docs/autopilots.md); at the 0.4-0.7 m/s of the final approach, 0.2-0.4 m is the spread seen
-(the likely cause, not yet shown against SIH's truth in these runs). This
-test holds the run to the residual measured, so that a change that makes it worse shows."""
+reached the source in 16.34-18.18 s against the simulator's 17.43 (-6.3 % to +4.3 %), and over
+fourteen more 16.68-18.58 s (-4.3 % to +6.6 %, mean +0.2 %), formation RMS 0.09-0.34 m (simulator
+0.12). ArduCopter SITL flies the same run within 0.3 %. The capture is judged on PX4's EKF
+position; judged again on SIH's ground truth from the ulogs (mass_fleet/report/px4_truth.py;
+docs/autopilots.md, "The 4-agent residual: estimator or not") the fourteen runs scatter more, not
+less: 16.20-19.10 s (-7.1 % to +9.6 %; std 0.89 s against 0.58 s). The EKF's error at the
+capture moves a run's time by -1.18 to +0.86 s, but it adds to the spread; it does not make it.
+Neither do the companions' timing nor the realtime machinery: the identified PX4 stubs (PX4's
+controller and SIH's drag, no estimator) fly it within 0.3 % in realtime on the same loaded
+machine. What scatters is PX4 SIH's flight itself, most likely its estimator in the loop (in flight
+0.11-0.42 m and 0.18-0.57 m/s rms off the truth, which PX4's position and velocity loops and the
+law's sensing act on); that is not shown. This test holds the run to the residual measured, so
+that a change that makes it worse shows; judging on truth would need about 10 %."""
 
 
 def four_agent_run(tmp_path: Path, autopilot: str) -> tuple[dict, dict, float]:
@@ -96,7 +102,7 @@ def test_that_the_four_agent_run_on_arducopter_is_within_the_realtime_tolerance(
     assert_within_realtime_tolerance(*four_agent_run(tmp_path, "ardupilot"))
 
 
-def test_that_the_four_agent_run_on_px4_sih_is_within_its_estimators_residual(tmp_path) -> None:
+def test_that_the_four_agent_run_on_px4_sih_is_within_its_measured_residual(tmp_path) -> None:
     result, sim, _ = four_agent_run(tmp_path, "px4")
     assert result["reached"] and result["collisions"] == []
     assert abs(result["seeking_time_s"] - sim["seeking_time_s"]) <= PX4_SIH_RESIDUAL * sim["seeking_time_s"], result["seeking_time_s"]
