@@ -112,30 +112,37 @@ def _numba_warning() -> None:
 @plots_option
 @mcap_option
 @click.option("--animate", is_flag=True, help="Also write run.gif.")
+@click.option("--record-rate", "record_rate", default=None, metavar="HZ",
+              help="Record the trajectory (CSVs, run.mcap) at this many samples per second, at most the "
+                   "physics rate (1 / run.dt_s) [default: the physics rate, every step].")
 @_friendly_errors
 def sim(scenario_file: Path, out_dir: Path | None, overrides: tuple[str, ...], plots: bool, mcap: bool,
-        animate: bool) -> None:
+        animate: bool, record_rate: str | None) -> None:
     """Run the in-process simulator and write result.json, trajectory.csv and plots."""
     from mass_fleet.config.loader import load_scenario
     from mass_fleet.extras import require
     from mass_fleet.report.console import print_summary, sim_progress
     from mass_fleet.report.provenance import run_provenance
-    from mass_fleet.report.run_output import write_sim_outputs
+    from mass_fleet.report.results import result_document
+    from mass_fleet.report.run_stream import RunRecorder, record_rate_hz
     from mass_fleet.sim.simulator import simulate
 
     if animate and not plots:
         raise click.BadParameter("run.gif is a plot: --animate needs --plots", param_hint="--animate")
     scenario = load_scenario(scenario_file, overrides)
+    rate_hz = record_rate_hz(record_rate, scenario.run.dt_s)
     if plots:  # before the run, not after it
         require("report", "mass-fleet sim plots", ("matplotlib", "PIL"), hint=", or pass --no-plots")
     _numba_warning()
     out_dir = out_dir or Path("runs") / f"{scenario.name}-sim"
-    with sim_progress(scenario) as progress:
-        batch = simulate(scenario, record=True, progress=progress)
-    provenance = run_provenance(scenario_file, overrides, batch.seeds)
-    written = write_sim_outputs(scenario, batch, out_dir, animate=animate, extra={"provenance": provenance},
-                                plots=plots, mcap=mcap)
-    print_summary(scenario, "sim", batch.figures[0], written)
+    with RunRecorder(scenario, out_dir, None if record_rate is None else rate_hz, mcap=mcap, plots=plots) as recorder:
+        with sim_progress(scenario) as progress:
+            batch = simulate(scenario, progress=progress, recorder=recorder)
+        provenance = run_provenance(scenario_file, overrides, batch.seeds)
+        figures = batch.figures[0]
+        document = result_document(scenario, "sim", figures, {"record_rate_hz": rate_hz, "provenance": provenance})
+        written = recorder.finish(document, animate=animate, seeking_time_s=figures.seeking_time_s)
+    print_summary(scenario, "sim", figures, written)
 
 
 @main.command()

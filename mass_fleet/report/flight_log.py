@@ -98,8 +98,27 @@ def fleet_ticks(log_dir: Path, agents: int) -> dict[int, AgentTicks]:
     return out
 
 
-def run_events(result: dict[str, Any], ticks: dict[int, AgentTicks], period_s: float) -> list[RunEvent]:
-    """What happened when, from the result and the ticks, in time order."""
+class TickGaps:
+    """Where one agent's control ticks stopped for more than GAP_TICKS periods, found as they go by."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self.gaps: list[tuple[float, float]] = []
+        """(time of the tick before the gap, time of the one after)."""
+        self.last_t_s: float | None = None
+
+    def feed(self, t_s: np.ndarray) -> None:
+        """The agent's next tick times (later than those fed before)."""
+        if len(t_s) == 0:
+            return
+        times = np.asarray(t_s, dtype=float) if self.last_t_s is None else np.concatenate([[self.last_t_s], t_s])
+        for gap in np.flatnonzero(np.diff(times) > GAP_TICKS * self.period_s):
+            self.gaps.append((float(times[gap]), float(times[gap + 1])))
+        self.last_t_s = float(times[-1])
+
+
+def run_events(result: dict[str, Any], ticks: dict[int, AgentTicks] | dict[int, TickGaps], period_s: float) -> list[RunEvent]:
+    """What happened when, from the result and the ticks (or their gaps), in time order."""
     end = float(result["duration_s"])
     events = [RunEvent(0.0, "info", f"released: {result['agents']} agents ({result['mode']})")]
     for c in result.get("collisions", []):
@@ -110,12 +129,17 @@ def run_events(result: dict[str, Any], ticks: dict[int, AgentTicks], period_s: f
     if result.get("seeking_time_s") is not None:
         events.append(RunEvent(float(result["seeking_time_s"]), "info", "agent 1 reached the source", "agent1"))
     for i, t in sorted(ticks.items()):
-        times = t.t_s
-        for gap in np.flatnonzero(np.diff(times) > GAP_TICKS * period_s):
-            events.append(RunEvent(float(times[gap]), "warning",
-                                   f"agent {i}: no control tick for {times[gap + 1] - times[gap]:.2f} s", f"agent{i}"))
-        if times[-1] < end - GAP_TICKS * period_s:
-            events.append(RunEvent(float(times[-1]), "warning", f"agent {i}: last control tick", f"agent{i}"))
+        if isinstance(t, AgentTicks):
+            watch = TickGaps(period_s)
+            watch.feed(t.t_s)
+        else:
+            watch = t
+        if watch.last_t_s is None:  # no tick at all
+            continue
+        for before, after in watch.gaps:
+            events.append(RunEvent(before, "warning", f"agent {i}: no control tick for {after - before:.2f} s", f"agent{i}"))
+        if watch.last_t_s < end - GAP_TICKS * period_s:
+            events.append(RunEvent(watch.last_t_s, "warning", f"agent {i}: last control tick", f"agent{i}"))
     reason = result.get("end_reason") or ("captured" if result.get("reached") else "duration")
     events.append(RunEvent(end, "info" if result.get("reached") else "warning", f"run ended: {reason}"))
     return sorted(events, key=lambda e: e.t_s)

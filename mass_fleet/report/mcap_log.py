@@ -27,26 +27,40 @@ JSON channels use the project's north/east. The result document is attached (``r
 its scalars are the metadata record ``mass_fleet.result`` (strings as they are, the others as
 JSON). The library is optional (the ``report`` extra): without it the run is written without this
 file, with one log line.
+
+The file is written streaming (:class:`McapSpool`): the trajectory's and the ticks' messages go to
+two temporary spool files, each in time order, as the run is recorded; at its end, when the whole
+paths (``/paths``, at t = 0) and the events are known, the spools are merged into ``run.mcap``
+in log-time order, so memory does not grow with the run. ``/paths`` holds at most
+``PATH_POINTS`` points per agent (every 0.1 s, thinned evenly on longer runs).
 """
 
 from __future__ import annotations
 
+import heapq
 import json
 import logging
 import math
+import struct
+import tempfile
+from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
 from mass_fleet.agent.tick_log import AgentTicks
 from mass_fleet.report import foxglove_schemas as fox
-from mass_fleet.report.flight_log import FlightLog, sample_indices
+from mass_fleet.report.flight_log import FlightLog, RunEvent, sample_indices
 
 log = logging.getLogger("mass_fleet.report")
 STATE_RATE_HZ = 20.0
 """The trajectory's channels (scene, frames, states, source, formation, obstacles): a smooth replay
 at a fraction of the control rate's messages; the physics-rate trajectory is in the CSVs."""
+PATH_EVERY_S = 0.1
+"""``/paths``: one point per agent every this often."""
+PATH_POINTS = 5000
+"""At most this many points per agent in ``/paths`` (a longer run's points are thinned evenly)."""
 AGENT_DIAMETER_M = 1.0
 FRAME = "enu"
 _LEADER, _FOLLOWER = fox.color(0.9, 0.2, 0.2), fox.color(0.2, 0.45, 0.9)
@@ -126,11 +140,11 @@ def _scene(record: FlightLog, k: int, altitude_m: float, radii: np.ndarray) -> d
     return {"deletions": [], "entities": entities}
 
 
-def _paths(record: FlightLog, altitude_m: float) -> dict[str, Any]:
-    traj = record.trajectory
+def _paths(positions_m: np.ndarray, altitude_m: float) -> dict[str, Any]:
+    """``/paths`` through ``positions_m`` (K, N, 2)."""
     lines = []
-    for i in range(traj.positions_m.shape[1]):
-        points = [{"x": _r(e), "y": _r(n), "z": altitude_m} for n, e in traj.positions_m[sample_indices(traj.t_s, 0.1), i]]
+    for i in range(positions_m.shape[1]):
+        points = [{"x": _r(e), "y": _r(n), "z": altitude_m} for n, e in positions_m[:, i]]
         lines.append({"type": fox.LINE_STRIP, "pose": fox.pose_at(0.0, 0.0, 0.0), "thickness": 0.1, "scale_invariant": False,
                       "points": points, "color": _LEADER if i == 0 else _FOLLOWER, "colors": [], "indices": []})
     return {"deletions": [], "entities": [fox.entity(0, FRAME, "paths", lines=lines)]}
@@ -141,13 +155,15 @@ def _rounded(a: np.ndarray) -> list[Any]:
     return np.round(np.asarray(a, dtype=float), 6).tolist()  # type: ignore[no-any-return]
 
 
-def _state_messages(record: FlightLog) -> list[tuple[int, str, bytes]]:
-    """The trajectory's channels, at STATE_RATE_HZ and the run's last sample."""
+def _state_messages(record: FlightLog, idx: np.ndarray | None = None) -> list[tuple[int, str, bytes]]:
+    """The trajectory's channels at the samples ``idx`` of ``record.trajectory`` (default: at
+    STATE_RATE_HZ and its last sample)."""
     traj, scenario = record.trajectory, record.scenario
     altitude = float(scenario.fleet.altitude_m)
     radii = np.array([o.radius_m for o in scenario.obstacles], dtype=float)
     names = [o.name for o in scenario.obstacles]
-    idx = sample_indices(traj.t_s, 1.0 / STATE_RATE_HZ)
+    if idx is None:
+        idx = sample_indices(traj.t_s, 1.0 / STATE_RATE_HZ)
     n = traj.positions_m.shape[1]
     pos, vel, err = traj.positions_m[idx], traj.velocities_m_s[idx], record.formation_errors_m[idx]
     obstacles = traj.obstacle_centres_m[idx]
@@ -194,62 +210,121 @@ def _tick_messages(agent: int, ticks: AgentTicks) -> list[tuple[int, str, bytes]
         "neighbour_ages_s": {name: a[k] for name, a in ages.items()}})) for k, t in enumerate(t_s)]
 
 
-def _messages(record: FlightLog) -> list[tuple[int, str, bytes]]:
-    """Every message as (log time ns, topic, JSON bytes), in time order."""
-    out = [(0, "/paths", _dumps(_paths(record, float(record.scenario.fleet.altitude_m))))]
-    out += _state_messages(record)
-    for i, ticks in sorted(record.ticks.items()):
-        out += _tick_messages(i, ticks)
-    out += [(_ns(e.t_s), "/log", _dumps(fox.log_message(_ns(e.t_s), e.level, e.text, e.source))) for e in record.events]
-    out.sort(key=lambda m: m[0])  # stable: at equal times, the order above
-    return out
-
-
-def _topics(record: FlightLog) -> dict[str, str]:
+def _topics(agents: int, tick_agents: Iterable[int]) -> dict[str, str]:
     """Topic -> schema name."""
-    n = record.trajectory.positions_m.shape[1]
     topics = {"/scene": "foxglove.SceneUpdate", "/paths": "foxglove.SceneUpdate", "/tf": "foxglove.FrameTransforms",
               "/log": "foxglove.Log", "/source": "mass_fleet.Source", "/formation": "mass_fleet.Formation",
               "/obstacles": "mass_fleet.Obstacles"}
-    for i in range(1, n + 1):
+    with_ticks = set(tick_agents)
+    for i in range(1, agents + 1):
         topics[f"/agent{i}/state"] = "mass_fleet.AgentState"
-        if i in record.ticks:
+        if i in with_ticks:
             topics[f"/agent{i}/control"] = f"mass_fleet.AgentTick.agent{i}"
     return topics
 
 
-def write_run_mcap(path: Path, record: FlightLog) -> Path | None:
-    """Write ``run.mcap``; None (and one log line) when the ``mcap`` library is not installed."""
+def mcap_available() -> bool:
+    """Whether run.mcap can be written; if not, says so in one log line."""
     try:
+        import mcap.writer  # noqa: F401
         import orjson  # noqa: F401 - used by _dumps
-        from mcap.writer import CompressionType, Writer
     except ImportError as exc:
         log.warning("run.mcap not written: the %s library is not installed (pip install 'mass-fleet[report]')",
                     (exc.name or "mcap").split(".")[0])
-        return None
-    neighbours = {i: sorted(t.neighbour_ages_s) for i, t in record.ticks.items()}
-    schemas = {**fox.SCHEMAS, **_own_schemas(record.trajectory.positions_m.shape[1], neighbours,
-                                             [o.name for o in record.scenario.obstacles])}
-    messages = _messages(record)
-    end_ns = messages[-1][0] if messages else 0
-    with path.open("wb") as fh:
-        writer = Writer(fh, compression=CompressionType.ZSTD)
-        writer.start(profile="", library="mass-fleet")
-        schema_ids: dict[str, int] = {}
-        channels: dict[str, int] = {}
-        for topic, schema_name in _topics(record).items():
-            if schema_name not in schema_ids:
-                schema_ids[schema_name] = writer.register_schema(
-                    schema_name, "jsonschema", fox.schema_bytes(schema_name, schemas[schema_name]))
-            channels[topic] = writer.register_channel(topic, "json", schema_ids[schema_name])
-        sequence: dict[str, int] = {}
+        return False
+    return True
+
+
+_RECORD = struct.Struct("<qHI")
+"""A spooled message: log time (ns), topic number, length of the JSON that follows."""
+
+
+class McapSpool:
+    """run.mcap's messages on their way to the file, in two time-ordered temporary spools.
+
+    ``add_states`` and ``add_ticks`` take the run's blocks in time order; :meth:`finish` writes
+    ``run.mcap`` from them. The messages and their order are those of sorting all of them by log
+    time, stably, in this order: ``/paths``, the trajectory's channels, each agent's ticks (agent 1
+    first), the events.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._spools: tuple[IO[bytes], IO[bytes]] = (tempfile.TemporaryFile(dir=path.parent, prefix=".run.mcap."),
+                                                     tempfile.TemporaryFile(dir=path.parent, prefix=".run.mcap."))
+        self._topic_ids: dict[str, int] = {}
+        self._topics: list[str] = []
+        self.tick_neighbours: dict[int, list[int]] = {}
+        """Agent -> the neighbours its tick schema names, for every agent that has ticks."""
+        self.end_ns = 0
+
+    def _spool(self, which: int, messages: list[tuple[int, str, bytes]]) -> None:
+        parts = []
         for t_ns, topic, data in messages:
-            seq = sequence[topic] = sequence.get(topic, -1) + 1
-            writer.add_message(channels[topic], log_time=t_ns, data=data, publish_time=t_ns, sequence=seq)
-        result = record.result
-        writer.add_attachment(create_time=end_ns, log_time=end_ns, name="result.json", media_type="application/json",
-                              data=(json.dumps(result, indent=2) + "\n").encode())
-        writer.add_metadata("mass_fleet.result", {k: v if isinstance(v, str) else json.dumps(v) for k, v in result.items()
-                                                  if isinstance(v, (str, int, float, bool)) or v is None})
-        writer.finish()
-    return path
+            code = self._topic_ids.get(topic)
+            if code is None:
+                code = self._topic_ids[topic] = len(self._topics)
+                self._topics.append(topic)
+            parts += (_RECORD.pack(t_ns, code, len(data)), data)
+            self.end_ns = max(self.end_ns, t_ns)
+        self._spools[which].write(b"".join(parts))
+
+    def _read(self, which: int) -> Iterator[tuple[int, str, bytes]]:
+        fh = self._spools[which]
+        fh.flush()
+        fh.seek(0)
+        while head := fh.read(_RECORD.size):
+            t_ns, code, size = _RECORD.unpack(head)
+            yield t_ns, self._topics[code], fh.read(size)
+
+    def add_states(self, record: FlightLog, idx: np.ndarray) -> None:
+        """The trajectory's channels at the samples ``idx`` of ``record.trajectory`` (a block of the run)."""
+        if len(idx):
+            self._spool(0, _state_messages(record, idx))
+
+    def add_ticks(self, ticks: dict[int, AgentTicks]) -> None:
+        """Every agent's next control ticks (all of them later than those added before)."""
+        messages = []
+        for i, agent_ticks in sorted(ticks.items()):
+            self.tick_neighbours.setdefault(i, sorted(agent_ticks.neighbour_ages_s))
+            messages += _tick_messages(i, agent_ticks)
+        messages.sort(key=lambda m: m[0])  # stable: at equal times, agent 1 first
+        self._spool(1, messages)
+
+    def finish(self, scenario: Any, result: dict[str, Any], path_positions_m: np.ndarray,
+               events: list[RunEvent]) -> Path:
+        """Write ``run.mcap``: ``/paths`` through ``path_positions_m`` (K, N, 2), the spooled
+        messages, the events, ``result`` attached."""
+        from mcap.writer import CompressionType, Writer
+
+        agents = path_positions_m.shape[1]
+        schemas = {**fox.SCHEMAS, **_own_schemas(agents, self.tick_neighbours, [o.name for o in scenario.obstacles])}
+        paths = [(0, "/paths", _dumps(_paths(path_positions_m, float(scenario.fleet.altitude_m))))]
+        logs = [(_ns(e.t_s), "/log", _dumps(fox.log_message(_ns(e.t_s), e.level, e.text, e.source))) for e in events]
+        end_ns = max([self.end_ns, 0] + [t for t, _, _ in logs])
+        with self.path.open("wb") as fh:
+            writer = Writer(fh, compression=CompressionType.ZSTD)
+            writer.start(profile="", library="mass-fleet")
+            schema_ids: dict[str, int] = {}
+            channels: dict[str, int] = {}
+            for topic, schema_name in _topics(agents, self.tick_neighbours).items():
+                if schema_name not in schema_ids:
+                    schema_ids[schema_name] = writer.register_schema(
+                        schema_name, "jsonschema", fox.schema_bytes(schema_name, schemas[schema_name]))
+                channels[topic] = writer.register_channel(topic, "json", schema_ids[schema_name])
+            sequence: dict[str, int] = {}
+            for t_ns, topic, data in heapq.merge(paths, self._read(0), self._read(1), logs, key=lambda m: m[0]):
+                seq = sequence[topic] = sequence.get(topic, -1) + 1
+                writer.add_message(channels[topic], log_time=t_ns, data=data, publish_time=t_ns, sequence=seq)
+            writer.add_attachment(create_time=end_ns, log_time=end_ns, name="result.json", media_type="application/json",
+                                  data=(json.dumps(result, indent=2) + "\n").encode())
+            writer.add_metadata("mass_fleet.result", {k: v if isinstance(v, str) else json.dumps(v)
+                                                      for k, v in result.items()
+                                                      if isinstance(v, (str, int, float, bool)) or v is None})
+            writer.finish()
+        self.close()
+        return self.path
+
+    def close(self) -> None:
+        for fh in self._spools:
+            fh.close()

@@ -10,6 +10,7 @@ global state and it is safe to call from worker threads or headless machines.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,8 @@ from mass_fleet.config.models import Scenario
 from mass_fleet.sim.simulator import Trajectory
 
 SNAPSHOT_EVERY_S = 10.0
+MAX_SNAPSHOTS = 30
+"""A longer run draws its formation every multiple of SNAPSHOT_EVERY_S that keeps to this many."""
 MAX_GIF_FRAMES = 150
 GIF_FPS = 10
 TAIL_S = 3.0
@@ -101,6 +104,12 @@ def moving_obstacles(trajectory: Trajectory) -> np.ndarray:
     """(M,) bool: which obstacles changed position during the run (drawn with history and arrow)."""
     c = trajectory.obstacle_centres_m
     return np.ptp(c, axis=0).max(axis=-1) > 1e-9 if c.shape[0] else np.zeros(c.shape[1], bool)
+
+
+def snapshot_period_s(t_s: np.ndarray) -> float:
+    """SNAPSHOT_EVERY_S, or the smallest multiple of it that gives at most MAX_SNAPSHOTS snapshots."""
+    span = float(t_s[-1] - t_s[0]) if len(t_s) else 0.0
+    return SNAPSHOT_EVERY_S * max(1, math.ceil(span / (SNAPSHOT_EVERY_S * MAX_SNAPSHOTS) - 1e-9))
 
 
 def snapshot_indices(t_s: np.ndarray, every_s: float = SNAPSHOT_EVERY_S) -> np.ndarray:
@@ -204,7 +213,8 @@ def _draw_obstacles(ax: Axes, scenario: Scenario, trajectory: Trajectory) -> Non
 
 
 def _draw_formations(ax: Axes, scenario: Scenario, trajectory: Trajectory, inch_per_m: float) -> None:
-    """Thin graph edges and small dots of the whole formation every SNAPSHOT_EVERY_S seconds, each
+    """Thin graph edges and small dots of the whole formation every snapshot period (SNAPSHOT_EVERY_S
+    seconds, more on a long run: :func:`snapshot_period_s`), each
     with its time centred under it (see :func:`time_label_anchor`). ``inch_per_m`` is the map's
     planned scale; the layout may shrink the map a little, hence the margin on the points-to-metres."""
     edges = _edges0(scenario)
@@ -212,11 +222,12 @@ def _draw_formations(ax: Axes, scenario: Scenario, trajectory: Trajectory, inch_
     m_per_pt = 1.25 / (72.0 * inch_per_m)
     keep_out_m = max(scenario.run.capture_radius_m, SOURCE_MARK_PT / 2 * m_per_pt)
     reach_m = TIME_LABEL_REACH_PT * m_per_pt
-    for n, i in enumerate(snapshot_indices(trajectory.t_s)):
+    every_s = snapshot_period_s(trajectory.t_s)
+    for n, i in enumerate(snapshot_indices(trajectory.t_s, every_s)):
         p = map_xy(trajectory.positions_m[i])
         segs = [[p[a], p[b]] for a, b in edges]
         ax.add_collection(LineCollection(segs, colors="0.3", linewidths=0.6, alpha=0.8,
-                                         label=f"formation every {SNAPSHOT_EVERY_S:g} s" if n == 0 else None))
+                                         label=f"formation every {every_s:g} s" if n == 0 else None))
         ax.plot(p[:, 0], p[:, 1], "o", ms=2.5, color="0.3", alpha=0.8)
         anchor = time_label_anchor(trajectory.positions_m[i], source_end, keep_out_m, reach_m)
         ax.annotate(f"{trajectory.t_s[i]:.0f} s", anchor, xytext=(0, -TIME_LABEL_GAP_PT), textcoords="offset points",

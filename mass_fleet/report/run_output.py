@@ -1,7 +1,9 @@
 """The folder a run leaves behind: result.json, trajectory.csv, trajectory_wide.csv, run.mcap, the plots.
 
 The data files first, then the plots (the slowest part): a run interrupted while drawing keeps its
-data. The plots can also be drawn later from the folder alone (:func:`plot_run_dir`, ``mass-fleet
+data. The files are written streaming (report/run_stream.py), the plots drawn from at most
+``PLOT_SAMPLES`` samples of the run, so neither a long run nor ``mass-fleet plot`` of one needs
+memory in proportion to it. The plots can also be drawn later from the folder alone (:func:`plot_run_dir`, ``mass-fleet
 plot``): ``trajectory.csv`` holds the motion, and ``result.json``'s provenance names the scenario
 file and the ``--set`` overrides that give the obstacles and the capture radius.
 """
@@ -16,10 +18,9 @@ from mass_fleet.agent.tick_log import AgentTicks
 from mass_fleet.config.models import Scenario
 from mass_fleet.errors import MassFleetError
 from mass_fleet.extras import require
-from mass_fleet.report.mcap_log import write_run_mcap
-from mass_fleet.report.results import Mode, read_trajectory_csv, result_document, write_result, write_trajectory_csv
-from mass_fleet.report.flight_log import flight_log, sim_ticks
-from mass_fleet.report.wide_csv import write_wide_trajectory_csv
+from mass_fleet.report.flight_log import sim_ticks
+from mass_fleet.report.results import Mode, read_trajectory_csv, result_document, write_result
+from mass_fleet.report.run_stream import PLOT_SAMPLES, RunRecorder
 from mass_fleet.sim.simulator import BatchResult
 
 PLOT_NAMES = ("trajectories.png", "distances.png")
@@ -34,31 +35,23 @@ def write_run_outputs(
     scenario: Scenario, mode: Mode, batch: BatchResult, out_dir: Path, animate: bool = False, extra: dict | None = None,
     plots: bool = True, ticks: dict[int, AgentTicks] | None = None, mcap: bool = True,
 ) -> list[Path]:
-    """Write every file of one recorded run (run.mcap only if ``mcap``, the plots only if ``plots``,
-    ``run.gif`` only with them and ``animate``); returns their paths. ``ticks``: each agent's control ticks, if known."""
+    """Write every file of one run recorded in memory (run.mcap only if ``mcap``, the plots only if
+    ``plots``, ``run.gif`` only with them and ``animate``); returns their paths. ``ticks``: each
+    agent's control ticks, if known. The files are written by the streaming :class:`RunRecorder`,
+    so they are those of the run recorded as it went."""
     out_dir.mkdir(parents=True, exist_ok=True)
     figures = batch.figures[0]
-    result = out_dir / "result.json"
     document = result_document(scenario, mode, figures, extra)
-    write_result(result, document)
-    written = [result]
-    if batch.trajectory is not None:
-        csv_path = out_dir / "trajectory.csv"
-        write_trajectory_csv(csv_path, batch.trajectory)
-        written.append(csv_path)
-        record = flight_log(scenario, document, batch.trajectory, ticks or {})
-        wide = out_dir / "trajectory_wide.csv"
-        write_wide_trajectory_csv(wide, record)
-        written.append(wide)
-        if mcap and (mcap_path := write_run_mcap(out_dir / "run.mcap", record)) is not None:
-            written.append(mcap_path)
-        if plots:
-            require("report", f"mass-fleet {mode} plots", ("matplotlib", "PIL"))
-            from mass_fleet.report.plots import write_run_plots
-
-            written += write_run_plots(scenario, batch.trajectory, out_dir, animate=animate,
-                                       seeking_time_s=figures.seeking_time_s)
-    return written
+    if batch.trajectory is None:
+        result = out_dir / "result.json"
+        write_result(result, document)
+        return [result]
+    if plots:
+        require("report", f"mass-fleet {mode} plots", ("matplotlib", "PIL"))
+    with RunRecorder(scenario, out_dir, mcap=mcap, plots=plots) as recorder:
+        recorder.add_trajectory(batch.trajectory)
+        recorder.add_ticks(ticks or {})
+        return recorder.finish(document, animate=animate, seeking_time_s=figures.seeking_time_s)
 
 
 def write_sim_outputs(scenario: Scenario, batch: BatchResult, out_dir: Path, animate: bool = False,
@@ -114,7 +107,7 @@ def plot_run_dir(run_dir: Path, scenario_file: Path | None = None, animate: bool
     scenario = load_scenario(path, overrides)
     obstacles = build.obstacles(scenario)
     try:
-        trajectory = read_trajectory_csv(csv_path, obstacles.centres)
+        trajectory = read_trajectory_csv(csv_path, obstacles.centres, max_samples=PLOT_SAMPLES)
     except (OSError, ValueError, IndexError) as exc:
         raise RunDirError(f"{csv_path}: not a trajectory.csv: {exc}") from None
     if trajectory.positions_m.shape[1] != scenario.fleet.agent_count:

@@ -11,7 +11,7 @@ source_y_m`` are ``n_m, e_m, vn_m_s, ve_m_s, source/n_m, source/e_m`` here.
 
 from __future__ import annotations
 
-from pathlib import Path
+from typing import IO
 
 import numpy as np
 
@@ -26,8 +26,10 @@ def wide_columns(agents: int, obstacle_names: tuple[str, ...] | list[str]) -> li
             *(f"{name}/{axis}" for name in obstacle_names for axis in ("n_m", "e_m"))]
 
 
-def write_wide_trajectory_csv(path: Path, record: FlightLog) -> None:
-    """One row per sample of the trajectory, micrometre/microsecond digits as the long CSV."""
+def write_wide_rows(fh: IO[str], record: FlightLog) -> None:
+    """Append one row per sample of ``record``'s trajectory (a block of the run, in time order) to an
+    open ``trajectory_wide.csv``, micrometre/microsecond digits as the long CSV. Rows are formatted
+    one by one, so a run written in blocks gives the bytes of one written at once."""
     traj = record.trajectory
     t_count, n = traj.positions_m.shape[:2]
     per_agent = np.concatenate([traj.positions_m, traj.velocities_m_s,
@@ -36,7 +38,8 @@ def write_wide_trajectory_csv(path: Path, record: FlightLog) -> None:
         traj.t_s, per_agent.reshape(t_count, n * len(AGENT_FIELDS)), traj.source_centres_m, traj.scale,
         record.formation_rms_m, traj.obstacle_centres_m.reshape(t_count, -1),
     ])
-    names = [o.name for o in record.scenario.obstacles]
-    with path.open("w", newline="", encoding="utf-8") as fh:
-        fh.write(",".join(wide_columns(n, names)) + "\n")
-        np.savetxt(fh, table, fmt="%.6f", delimiter=",")
+    np.savetxt(fh, table, fmt="%.6f", delimiter=",")
+
+
+def wide_header(agents: int, obstacle_names: tuple[str, ...] | list[str]) -> str:
+    return ",".join(wide_columns(agents, obstacle_names)) + "\n"

@@ -7,6 +7,10 @@ tick, their consensus errors of the previous tick and the leader's scale. Physic
 ``fleet.vehicles.response: identified`` PX4's identified response to the companion's velocity +
 acceleration setpoint (core/dynamics.py); the figures are folded in at every physics step. Runs
 are independent, so a sweep spreads them over the cores (``numba.prange``).
+
+A recorded run is recorded a chunk at a time (one simulated second): the kernel fills arrays of
+one chunk, the simulator hands them to a :class:`Recorder` (the run folder's streaming writers,
+report/run_stream.py) and the kernel goes on from its state, so memory does not grow with the run.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -63,6 +68,51 @@ class TickRecord:
 
 
 @dataclass
+class RecordedChunk:
+    """One chunk of a recorded run, as the simulator hands it to a :class:`Recorder`.
+
+    Chunks follow each other without overlap or gap: the first holds the release sample (t = 0),
+    every later one starts with the step after the previous one's last. Nothing past the end of
+    the run is in them (the steps of a tick flown after the capture are cut off).
+    """
+
+    trajectory: Trajectory
+    """The physics steps of the chunk."""
+    first_tick: int
+    """Number of the chunk's first control tick (``t = k Tc``)."""
+    ticks: TickRecord
+    """(K, N, 2) what the law sent at the chunk's ticks that flew before the end."""
+    tick_positions_m: np.ndarray
+    """(K, N, 2) each agent's position at each of those ticks (the sample the tick read)."""
+    tick_velocities_m_s: np.ndarray
+    tick_scale: np.ndarray
+    """(K,) the scale each tick computed (it holds over the tick's steps)."""
+
+
+class Recorder(Protocol):
+    """Takes a recorded run chunk by chunk (:func:`simulate`'s ``recorder``)."""
+
+    def record(self, chunk: RecordedChunk) -> None: ...
+
+
+class _Collector:
+    """``record=True``: the chunks joined back into one trajectory and one tick record."""
+
+    def __init__(self) -> None:
+        self.chunks: list[RecordedChunk] = []
+
+    def record(self, chunk: RecordedChunk) -> None:
+        self.chunks.append(chunk)
+
+    def joined(self) -> tuple[Trajectory, TickRecord]:
+        fields = Trajectory.__dataclass_fields__
+        trajectory = Trajectory(*(np.concatenate([getattr(c.trajectory, f) for c in self.chunks]) for f in fields))
+        ticks = TickRecord(np.concatenate([c.ticks.accel_m_s2 for c in self.chunks]),
+                           np.concatenate([c.ticks.velocity_setpoints_m_s for c in self.chunks]))
+        return trajectory, ticks
+
+
+@dataclass
 class BatchResult:
     seeds: list[int]
     figures: list[RunFigures]
@@ -99,7 +149,9 @@ def _run_chunk(
     rec_accel: np.ndarray, rec_vsp: np.ndarray,
 ) -> None:
     """Advance every run by ``n_ticks`` control ticks (fewer once it stops), runs in parallel; a
-    recorded run also keeps every physics step's source and obstacle centres (``rec_*``)."""
+    recorded run also keeps every physics step's state, source and obstacle centres and every
+    tick's law output (``rec_*``), indexed from the chunk's first step (row 0 is left as it is:
+    the state the chunk starts from) and first tick."""
     n, k_max, m_obs = pos.shape[1], index.shape[1], obs.radii_m.shape[0]
     record = rec_pos.shape[0] > 0
     for r in prange(pos.shape[0]):
@@ -168,8 +220,8 @@ def _run_chunk(
                 v_sp[i, 0] = vel_r[i, 0] + accel[i, 0] * p.period_s
                 v_sp[i, 1] = vel_r[i, 1] + accel[i, 1] * p.period_s
             if record:
-                rec_accel[step // substeps] = accel
-                rec_vsp[step // substeps] = v_sp
+                rec_accel[(step - first_step) // substeps] = accel
+                rec_vsp[(step - first_step) // substeps] = v_sp
             for _ in range(substeps):
                 for i in range(n):
                     if resp.identified:
@@ -186,11 +238,11 @@ def _run_chunk(
                 obstacle_centres_into(obs_r, ts, centres)
                 observe_sample(ms_r, 0, ts, pos_r, vel_r, cx, cy, centres, radii, scale_r)
                 if record:
-                    rec_pos[step] = pos_r
-                    rec_vel[step] = vel_r
-                    rec_scale[step] = scale_r
-                    rec_source[step, 0], rec_source[step, 1] = cx, cy
-                    rec_obstacles[step] = centres
+                    rec_pos[step - first_step] = pos_r
+                    rec_vel[step - first_step] = vel_r
+                    rec_scale[step - first_step] = scale_r
+                    rec_source[step - first_step, 0], rec_source[step - first_step, 1] = cx, cy
+                    rec_obstacles[step - first_step] = centres
         pos[r], vel[r], filtered[r], estimate[r], error[r], response[r] = pos_r, vel_r, filt_r, est_r, err_r, resp_r
         scale[r], target[r] = scale_r, target_r
         copy_run(ms_r, 0, ms, r)
@@ -255,6 +307,7 @@ def simulate(
     record: bool = False,
     progress: ProgressCallback | None = None,
     threads: int | None = None,
+    recorder: Recorder | None = None,
 ) -> BatchResult:
     """Run the scenario once per seed.
 
@@ -262,13 +315,22 @@ def simulate(
     ----------
     scenario : validated scenario
     seeds : run seeds (sensor noise); default ``[scenario.run.seed]``
-    record : keep the physics-rate trajectory (single run only)
+    record : keep the physics-rate trajectory in memory and return it (single run only)
     progress : optional callback, about once per simulated second
     threads : how many cores to spread the runs over (default: all numba may use)
+    recorder : hand the physics-rate recording to this, one chunk (a simulated second) at a time,
+        instead of keeping it (single run only; the result then has no trajectory): memory flat
+        in the run's length
+
+    The figures are the same bits whether the run is recorded or not, and however it is.
     """
     seeds = [scenario.run.seed] if seeds is None else list(seeds)
-    if record and len(seeds) != 1:
-        raise ValueError("record=True needs exactly one seed")
+    if (record or recorder is not None) and len(seeds) != 1:
+        raise ValueError("recording a run needs exactly one seed")
+    if record and recorder is not None:
+        raise ValueError("record=True keeps the run in memory; a recorder takes it instead: pass one of them")
+    collector = _Collector() if record else None
+    sink = collector if collector is not None else recorder
     runs, n = len(seeds), scenario.fleet.agent_count
     params = build.law_params(scenario)
     response = build.vehicle_response(scenario)
@@ -282,17 +344,18 @@ def simulate(
     state = FleetState(runs, build.start_positions(scenario))
     metrics = MetricsAccumulator(runs, n, obstacles.names, offsets, scenario.run.capture_radius_m, scenario.run.stop_at_capture)
     noise = _SensorNoise(seeds, n, scenario.source.sensor_noise)
-    shape = (total_steps + 1, n, 2) if record else (0, n, 2)
+    ticks_per_chunk = max(1, round(1.0 / scenario.run.control_period_s))
+    chunk_steps = ticks_per_chunk * substeps
+    shape = (chunk_steps + 1, n, 2) if sink is not None else (0, n, 2)
     rec_pos, rec_vel, rec_scale = np.zeros(shape), np.zeros(shape), np.ones(shape[0])
     rec_source, rec_obstacles = np.zeros((shape[0], 2)), np.zeros((shape[0], obstacles.count, 2))
-    tick_shape = (-(-total_steps // substeps) if record else 0, n, 2)
+    tick_shape = (ticks_per_chunk if sink is not None else 0, n, 2)
     rec_accel, rec_vsp = np.zeros(tick_shape), np.zeros(tick_shape)
     centre0, obstacles0 = field.centre(0.0), obstacles.centres(0.0)
-    if record:
-        rec_pos[0], rec_source[0], rec_obstacles[0] = state.pos[0], centre0, obstacles0
+    if sink is not None:
+        rec_pos[0], rec_vel[0], rec_source[0], rec_obstacles[0] = state.pos[0], state.vel[0], centre0, obstacles0
     for r in range(runs):
         observe_sample(metrics.state, r, 0.0, state.pos[r], state.vel[r], centre0[0], centre0[1], obstacles0, obstacles.radii_m, 1.0)
-    ticks_per_chunk = max(1, round(1.0 / scenario.run.control_period_s))
     previous_threads = numba.get_num_threads() if COMPILED else 1
     if COMPILED:
         numba.set_num_threads(min(threads or previous_threads, runs, numba.config.NUMBA_NUM_THREADS))
@@ -305,18 +368,43 @@ def simulate(
             state.scale, state.target, state.response, noise.take(ticks_per_chunk), metrics.state,
             rec_pos, rec_vel, rec_scale, rec_source, rec_obstacles, rec_accel, rec_vsp,
         )
-        step = min(step + ticks_per_chunk * substeps, total_steps)
+        if sink is not None:
+            _hand_over(sink, step, chunk_steps, dt, substeps, metrics, rec_pos, rec_vel, rec_scale, rec_source,
+                       rec_obstacles, rec_accel, rec_vsp)
+        step = min(step + chunk_steps, total_steps)
         if progress is not None:
             progress(step * dt, int(metrics.state.active.sum()))
     if COMPILED:
         numba.set_num_threads(previous_threads)
     figures = [metrics.figures(r) for r in range(runs)]
     trajectory = ticks = None
-    if record:
-        last = int(round(figures[0].duration_s / dt))
-        t_s = np.arange(last + 1) * dt
-        trajectory = Trajectory(t_s, rec_pos[: last + 1], rec_vel[: last + 1], rec_scale[: last + 1],
-                                rec_source[: last + 1], rec_obstacles[: last + 1])
-        flown = -(-last // substeps)  # the ticks whose setpoints flew before the end
-        ticks = TickRecord(rec_accel[:flown], rec_vsp[:flown])
+    if collector is not None:
+        trajectory, ticks = collector.joined()
     return BatchResult(seeds, figures, trajectory, ticks)
+
+
+def _hand_over(
+    sink: Recorder, step: int, chunk_steps: int, dt: float, substeps: int, metrics: MetricsAccumulator,
+    rec_pos: np.ndarray, rec_vel: np.ndarray, rec_scale: np.ndarray, rec_source: np.ndarray, rec_obstacles: np.ndarray,
+    rec_accel: np.ndarray, rec_vsp: np.ndarray,
+) -> None:
+    """Give the chunk the kernel just ran from ``step`` (row 0) to the recorder, cut at the run's
+    last observed sample (the figures' end: a capture inside the chunk), and carry its last state
+    over to row 0 of the next chunk."""
+    end = min(step + chunk_steps, int(round(float(metrics.state.last_t_s[0]) / dt)))
+    first = 0 if step == 0 else 1  # row 0 of a later chunk was the previous chunk's last sample
+    rows = slice(first, end - step + 1)
+    first_tick = step // substeps
+    flown = -(-end // substeps) - first_tick  # the ticks whose setpoints flew before the end
+    at = np.arange(flown) * substeps
+    chunk = RecordedChunk(
+        trajectory=Trajectory(np.arange(step + first, end + 1) * dt, rec_pos[rows].copy(), rec_vel[rows].copy(),
+                              rec_scale[rows].copy(), rec_source[rows].copy(), rec_obstacles[rows].copy()),
+        first_tick=first_tick,
+        ticks=TickRecord(rec_accel[:flown].copy(), rec_vsp[:flown].copy()),
+        tick_positions_m=rec_pos[at].copy(), tick_velocities_m_s=rec_vel[at].copy(), tick_scale=rec_scale[at + 1].copy(),
+    )
+    last = end - step
+    rec_pos[0], rec_vel[0], rec_scale[0] = rec_pos[last], rec_vel[last], rec_scale[last]
+    rec_source[0], rec_obstacles[0] = rec_source[last], rec_obstacles[last]
+    sink.record(chunk)

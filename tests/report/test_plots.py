@@ -94,6 +94,17 @@ def test_moving_obstacles_and_sampling_indices():
     assert plots.snapshot_indices(tr.t_s, 10.0).tolist() == [0, 100, 200]
     assert plots.snapshot_indices(tr.t_s[:191], 10.0).tolist() == [0, 100, 190]  # 19 s: 10 s kept
     assert plots.snapshot_indices(tr.t_s[:105], 10.0).tolist() == [0, 104]  # 10.4 s: 10 s would hide it
+
+
+def test_that_a_long_run_draws_a_bounded_number_of_formations() -> None:
+    # up to 300 s every 10 s; a longer run every multiple of 10 s that keeps to 30 snapshots
+    assert plots.snapshot_period_s(np.arange(0, 61.12, 0.01)) == 10.0
+    assert plots.snapshot_period_s(np.array([0.0, 300.0])) == 10.0
+    assert plots.snapshot_period_s(np.array([0.0, 300.5])) == 20.0
+    t = np.linspace(0.0, 20000.0, 10001)
+    every = plots.snapshot_period_s(t)
+    assert every == 670.0
+    assert len(plots.snapshot_indices(t, every)) <= plots.MAX_SNAPSHOTS + 1
     frames = plots.frame_indices(6000, 150)
     assert len(frames) == 150 and frames[0] == 0 and frames[-1] == 5999
     assert plots.frame_indices(20, 150).tolist() == list(range(20))
