@@ -94,7 +94,8 @@ class RunRecorder:
         self._dropped: Trajectory | None = None
         """The last sample, when the record rate dropped it (recorded at the end)."""
         self._last: Trajectory | None = None
-        """The last recorded sample, for run.mcap's channels and /paths."""
+        """The last recorded sample, for run.mcap's channels and /paths, and its formation errors."""
+        self._last_errors: tuple[np.ndarray, np.ndarray] = (np.zeros((0, scenario.fleet.agent_count, 2)), np.zeros(0))
         self._files: list[IO[str]] = []
         self._long = self._open("trajectory.csv", TRAJECTORY_HEADER, newline="")
         self._wide = self._open("trajectory_wide.csv", wide_header(scenario.fleet.agent_count,

@@ -1,7 +1,7 @@
 """A recorded ``mass-fleet sim`` needs memory that does not grow with the run (issue 13, item 2):
 the trajectory streams to its files a simulated second at a time, the plots are drawn from a
 bounded number of samples. Before, a run's recording and every output were built whole in
-memory: static.yaml flown 150 s peaked at 1.2 GB, ten times what 15 s took."""
+memory: static.yaml flown 150 s peaked at 1 211 MiB, 15 s at 298 MiB (measured on commit 93600b3)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "static.yaml"
 GROWTH_BOUND_MIB = 40.0
 """What the tenfold run may need beyond the short one: run.mcap's index (a few bytes per message
 chunk) and the plots' larger share of their bounded samples. The whole-in-memory recording needed
-about 9 MB per simulated second of this scenario with its run.mcap."""
+about 7 MiB per simulated second of this scenario with its run.mcap."""
 
 
 def _peak_rss_mib(duration_s: float, out: Path) -> float:
