@@ -83,6 +83,16 @@ def worst_neighbour_age_s(out: Path, agents: int) -> float:
     return max(ages)
 
 
+def missed_tick_fractions(out: Path, agents: int) -> dict[str, float]:
+    """Each companion's missed control deadlines as a fraction of its ticks (from its log's last line)."""
+    fractions = {}
+    for log in sorted((out / "logs").glob("agent-*.log")):
+        for flown, missed in re.findall(r"run over after (\d+) ticks \(\d+ with missing neighbours, (\d+) missed", log.read_text()):
+            fractions[log.stem] = int(missed) / max(1, int(flown) + int(missed))
+    assert len(fractions) >= agents, f"{len(fractions)} companions reported their ticks, expected {agents}"
+    return fractions
+
+
 def assert_within_realtime_tolerance(result: dict, sim: dict, tau: float) -> None:
     """SCENARIOS.md, 'Realtime without propagation' with tau the worst neighbour-data age used."""
     assert result["reached"], {k: result.get(k) for k in ("end_reason", "duration_s", "notes", "outcome", "error")}

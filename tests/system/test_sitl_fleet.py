@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from fleet_checks import (GroundStation, assert_within_realtime_tolerance, log_times, result_of, sim_result, up,
-                          worst_neighbour_age_s)
+from fleet_checks import (GroundStation, assert_within_realtime_tolerance, log_times, missed_tick_fractions, result_of,
+                          sim_result, up, worst_neighbour_age_s)
 from helpers import SCENARIOS
 from sitl_helpers import sitl_binary
 from test_fleet_survives import kill_at
@@ -21,12 +21,13 @@ SOURCE = {"ardupilot": "ardupilot-sitl", "px4": "px4-sitl"}
 GUIDED = 4
 
 
-RATE = {"ardupilot": (), "px4": ("run.control_rate_hz=50",)}
-"""Seven PX4 SIH (~18 % of a core each) and seven companions at 100 Hz need more than 2 cores: on
-this machine the leader's setpoints stalled past COM_OF_LOSS_T and PX4 failed it safe to Return.
-At 50 Hz they fit; the simulator runs at the same rate."""
-
-
+RATE = {"ardupilot": (), "px4": ("run.control_rate_hz=25",)}
+"""Seven PX4 SIH take about 1.2 of this machine's 2 cores. With seven companions at 100 Hz the
+leader's setpoints stalled past COM_OF_LOSS_T and PX4 failed it safe to Return; at 50 Hz the fleet
+reached the source (60.66 s against 61.11) but every companion missed 36-43 % of its deadlines. At
+25 Hz they missed 2-12 of ~1 555 ticks in one run and 15-21 % in another a quarter of an hour later
+(the same idle machine: its host's share varies), and the law's figures hardly move with the rate (the simulator: 61.11 s
+at 100, 50 and 25 Hz, formation RMS 0.9158 / 0.9160 / 0.9165 m). The simulator runs at the same rate."""
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_that_the_static_scenario_on_seven_real_autopilots_is_within_the_realtime_tolerance(tmp_path, autopilot) -> None:
     binary = sitl_binary(autopilot)
@@ -38,6 +39,10 @@ def test_that_the_static_scenario_on_seven_real_autopilots_is_within_the_realtim
     result = result_of(out)
     assert result["vehicles"]["source"] == SOURCE[autopilot] and len(result["vehicles"]["instances"]) == 7
     assert_within_realtime_tolerance(result, sim_result("static_mapf", RATE[autopilot]), worst_neighbour_age_s(out, 7))
+    missed = missed_tick_fractions(out, 7)
+    print(f"FIGURES sitl {autopilot} x7: reached in {result['seeking_time_s']} s, formation RMS "
+          f"{result['formation_rms_error_m']['final']:.3f} m, ticks missed per companion "
+          f"{min(missed.values()):.1%}-{max(missed.values()):.1%}")
 
 
 def test_that_an_arducopter_whose_companion_is_killed_holds_and_the_fleet_goes_on(tmp_path) -> None:
