@@ -1,0 +1,141 @@
+"""A companion's control tick in process: how much of it is our Python, and how much the law.
+
+    ./dev python benchmarks/bench_companion_tick.py [--ticks 3000] [--repeats 5] [--ticks-log]
+
+One AgentNode (agent 2 of static_mapf: three neighbours) flies lockstep ticks on the in-memory bus
+against a fake vehicle, so no socket, no Zenoh and no other process is in the figure: what is left
+is the tick's own Python (sensors and truth, the state's encode and decode, the neighbours' table,
+the law, the setpoint, with ``--ticks-log`` the per-tick CSV row). The three neighbours' states
+are published in the same process each tick, and that cost is measured alone and taken off.
+Baseline, in the same run: the law alone (``core.law.agent_tick``) on the same inputs. Each
+figure is the best of ``--repeats`` (thread CPU time), the least a shared machine lets through.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+import numpy as np
+
+from mass_fleet.agent.neighbours import neighbour_data
+from mass_fleet.agent.node import AgentConfig, AgentNode
+from mass_fleet.agent.sensor import SimulatedSensors
+from mass_fleet.comms.memory import InMemoryBus
+from mass_fleet.comms.messages import AgentPhase, AgentState
+from mass_fleet.config import load_scenario
+from mass_fleet.core.law import AgentMemory, Perception, agent_tick
+from mass_fleet.mavlink.vehicle import LocalPosition
+
+ME = 2
+NEIGHBOURS = (1, 3, 7)
+PERIOD_S = 0.01
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t_s = 100.0
+
+    def __call__(self) -> float:
+        return self.t_s
+
+
+class Vehicle:
+    """What a control tick asks of its vehicle client: a position, and somewhere to send."""
+
+    def __init__(self) -> None:
+        self.position = LocalPosition(12_000, 0.4, -0.3, -9.5, 0.2, 0.1, 0.0, received_s=100.0)
+        self.heartbeat = self.quirks = self.signing = None
+        self.counters: Counter[str] = Counter()
+        self.sent = 0
+
+    def fileno(self) -> int:
+        return -1
+
+    def poll(self) -> int:
+        return 0
+
+    def check_alive(self) -> None:
+        pass
+
+    def send_setpoint(self, *_args: object, **_kwargs: object) -> None:
+        self.sent += 1
+
+    def close(self) -> None:
+        pass
+
+
+def state(j: int, k: int) -> AgentState:
+    return AgentState(agent_id=j, seq=k, tick=k, t_s=k * PERIOD_S, pos_m=(0.3 * j, 0.2), vel_m_s=(0.4, -0.2), psi=40.0,
+                      consensus_error=(0.01, -0.02), scale=1.0, phase=int(AgentPhase.RUN))
+
+
+def best_us(run, ticks: int, repeats: int) -> float:  # noqa: ANN001
+    """Best of ``repeats`` of ``run(first_tick, ticks)``, in us of thread CPU a tick."""
+    best = float("inf")
+    for r in range(repeats):
+        t0 = time.thread_time()
+        run((r + 1) * 10 * ticks, ticks)
+        best = min(best, time.thread_time() - t0)
+    return 1e6 * best / ticks
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ticks", type=int, default=3000)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--ticks-log", action="store_true", help="also write the per-tick CSV row (as `up` does)")
+    args = ap.parse_args()
+    scenario = load_scenario(REPO / "scenarios" / "static_mapf.yaml", [])
+    bus, clock = InMemoryBus(), Clock()
+    folder = Path(tempfile.mkdtemp(prefix="bench-tick-"))
+    config = AgentConfig(agent_id=ME, vehicle_url="udpin://127.0.0.1:9", clock="lockstep", spawn_m=(5.0, 0.0),
+                         ticks_log=folder / "ticks.csv" if args.ticks_log else None)
+    node = AgentNode(scenario, config, bus, "bench", clock=clock, vehicle=Vehicle())  # type: ignore[arg-type]
+    others = {j: bus.agent_endpoint("bench", j, [ME]) for j in NEIGHBOURS}
+    node.warm_up()
+
+    def publish(k0: int, n: int) -> None:
+        for k in range(k0, k0 + n):
+            for j, endpoint in others.items():
+                endpoint.publish_state(state(j, k))
+
+    def ticks(k0: int, n: int) -> None:
+        for k in range(k0, k0 + n):
+            for j, endpoint in others.items():
+                endpoint.publish_state(state(j, k))
+            node._control(k * PERIOD_S, k, 12_000 + 10 * k)
+
+    pos = np.array([5.4, -0.3])
+    reading = SimulatedSensors(0, ME, scenario.fleet.agent_count, 0.0, True, None).read(node.truth.sample(1.0), pos)
+    me = Perception(pos, np.array([0.2, 0.1]), reading.psi, reading.source_range_m, reading.obstacle_centres_m,
+                    reading.obstacle_radii_m, reading.perceived)
+    nbrs = neighbour_data(node.slots, node.slot_offsets, node.bus.snapshot(), 1.0, tick=100)
+
+    def law(_k0: int, n: int) -> None:
+        for _ in range(n):
+            agent_tick(me, node.offset, nbrs, AgentMemory.zeros(), 1.0, node.params)
+
+    ticks(0, 200)  # warm: every path taken once
+    law_us = best_us(law, args.ticks, args.repeats)
+    publish_us = best_us(publish, args.ticks, args.repeats)
+    tick_us = best_us(ticks, args.ticks, args.repeats) - publish_us
+    node.close()
+    for endpoint in others.values():
+        endpoint.close()
+    print(f"agent {ME} of static_mapf ({len(NEIGHBOURS)} neighbours), lockstep on the in-memory bus, "
+          f"best of {args.repeats} x {args.ticks} ticks{', with the tick log' if args.ticks_log else ''}:")
+    print(f"  the law alone (baseline)          {law_us:7.1f} us a tick  (1.00x)")
+    print(f"  the whole tick, our Python        {tick_us:7.1f} us a tick  ({tick_us / law_us:.2f}x)")
+    print(f"  (three neighbour states published in process, taken off: {publish_us:.1f} us)")
+
+
+if __name__ == "__main__":
+    main()
