@@ -9,7 +9,7 @@ Zenoh 1.10's TLS link (``io/zenoh-links/zenoh-link-tls``, rustls) reads, for eve
 - ``enable_mtls``: on a router, refuse any client without a certificate issued by the root CA
   (TLS 1.3 only); on a client, present its certificate;
 - ``verify_name_on_connect`` (default true): the client checks that the router's certificate names
-  the host it dialled (an IP address SAN for ``tls/10.0.0.1:PORT``, a DNS SAN for ``tls/name:PORT``).
+  the host it dialled (an IP address SAN for ``tls/ADDRESS:PORT``, a DNS SAN for ``tls/name:PORT``).
 
 :class:`ZenohTls` is one process's files; :func:`tls_settings` is what ``ZenohEndpoint.to_config``
 puts in the config (every one of :data:`TLS_KEYS`, always mutual and name-checked), and the config
