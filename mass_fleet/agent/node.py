@@ -75,8 +75,8 @@ _UNNEEDED_STREAMS = (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_ATTITUDE_QU
 LOCAL_POSITION_NED (asked at the control rate), and parsing the rest cost the companion more than
 the law itself. A PX4 1.14 SIH companion's tlog with only the first eight off still carried
 HIGHRES_IMU at 50 Hz, ODOMETRY at 30 Hz and DISTANCE_SENSOR, ATTITUDE_TARGET and SERVO_OUTPUT_RAW at
-10 Hz each: 110 messages a second, twice the telemetry the law reads. (ArduPilot streams only what
-it is asked for: these requests cost it nothing.)"""
+10 Hz each: 110 messages a second, twice the telemetry the law reads. They are asked of PX4 only:
+ArduPilot streams only what it is asked for, and would answer each request with a DENIED."""
 
 
 def propagate(pos: np.ndarray, vel: np.ndarray, u: np.ndarray, age_s: float, limit_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -330,7 +330,7 @@ class AgentNode:
         drag_auto = self.s.fleet.vehicles.drag_per_s is None and self.cfg.setpoint_form != "velocity_accel"
         config = BringUpConfig(position_rate_hz=self.s.run.control_rate_hz, preflight_timeout_s=self.cfg.preflight_timeout_s,
                                read_params=((("px4", SIH_DRAG_PARAMS),) if drag_auto and not self.cfg.stub_vehicle else ()),
-                               extra_intervals_hz=tuple((m, -1.0) for m in _UNNEEDED_STREAMS),
+                               autopilot_intervals_hz=(("px4", tuple((m, -1.0) for m in _UNNEEDED_STREAMS)),),
                                vehicle_clock=self.cfg.clock == "lockstep",
                                xy_vel_max_m_s=self.s.fleet.limits.speed_max_m_s,
                                acc_hor_max_m_s2=self.s.fleet.limits.accel_max_m_s2)

@@ -6,7 +6,11 @@ ArduPilot: CONNECT -> CONFIGURE -> PREFLIGHT -> OFFBOARD (GUIDED) -> ARM -> TAKE
 CONFIGURE asks for what the companion needs (LOCAL_POSITION_NED, SYS_STATUS, EXTENDED_SYS_STATE,
 SYSTEM_TIME: ArduCopter without MAVProxy streams only HEARTBEAT until asked) and falls back to
 REQUEST_DATA_STREAM where SET_MESSAGE_INTERVAL is refused; a refused nicety (turning a stream off)
-is noted and the bring-up goes on. PREFLIGHT waits for the autopilot's own pre-arm checks
+is noted and the bring-up goes on. Its commands go one at a time (a COMMAND_ACK names only the
+command, so two SET_MESSAGE_INTERVALs in flight could not be told apart); its parameter reads and
+sets, answered by name, all go at once. Its timeout is on progress, not on the whole phase: it
+fails when the vehicle has answered nothing for ``configure_timeout_s`` (over a lossy radio, twenty
+round trips with retries and two unanswered reads took 5-9.5 s of a 10 s whole-phase limit). PREFLIGHT waits for the autopilot's own pre-arm checks
 (SYS_STATUS ``MAV_SYS_STATUS_PREARM_CHECK`` healthy), asking again while no SYS_STATUS comes:
 silence is never health. Real ArduCopter SITL shows the checks passed ~22 s after boot yet answers
 an arm FAILED ("Arm: Need Position Estimate") for ~18 s more; PX4 answers TEMPORARILY_REJECTED
@@ -126,6 +130,9 @@ class BringUpConfig:
     extra_intervals_hz: tuple[tuple[int, float], ...] = ()
     """Niceties: more (message id, rate Hz) to set in CONFIGURE, rate -1 turning a stream off. A
     refusal (ArduCopter DENIES ids it has no stream for) is noted and the bring-up goes on."""
+    autopilot_intervals_hz: tuple[tuple[str, tuple[tuple[int, float], ...]], ...] = ()
+    """(autopilot name, niceties as in ``extra_intervals_hz``) asked of that autopilot only (PX4's
+    default onboard streams, which ArduPilot does not send and need not be asked to stop)."""
     read_params: tuple[tuple[str, tuple[str, ...]], ...] = ()
     """(autopilot name, parameter names) to read in CONFIGURE (``BringUp.params_read``); one the
     vehicle does not have is noted and read as None."""
@@ -162,6 +169,7 @@ class BringUpConfig:
     (TEMPORARILY_REJECTED, or FAILED: ArduCopter's "Arm: Need Position Estimate")."""
     connect_timeout_s: float = 10.0
     configure_timeout_s: float = 10.0
+    """CONFIGURE fails when the vehicle has answered none of its requests for this long."""
     stream_timeout_s: float = 5.0
     offboard_timeout_s: float = 10.0
     wait_for_preflight: bool = True
@@ -334,12 +342,20 @@ class _Machine:
             raise self._fail(f"{what}: {err}", p.ack.result, err) from err
         return False
 
+    def _waited_s(self, now: float) -> float:
+        """How long the phase has waited, as its timeout counts it: since it began."""
+        return self._elapsed(now)
+
     def _check_timeout(self, now: float) -> None:
         limit = self.config.timeout_s(self.phase)
-        if self._elapsed(now) > limit:
+        if self._waited_s(now) > limit:
             why = f"timed out after {limit:g} s"
             req = self._req
-            if req.accepted:
+            if self.phase is Phase.CONFIGURE:
+                why = f"the vehicle answered none of its requests for {limit:g} s"
+                if self._config_waiting_for:
+                    why += f" (last sent again: {self._config_waiting_for})"
+            elif req.accepted:
                 why += " (command ACCEPTED but the HEARTBEAT never showed it)"
             elif self.phase is Phase.PREFLIGHT and self.client.prearm_ok is None:
                 why += (" waiting for a first SYS_STATUS (asked for with SET_MESSAGE_INTERVAL"
@@ -420,8 +436,17 @@ class BringUp(_Machine):
         self._settled_since: float | None = None
         """GOTO: since when the vehicle has been within the READY tolerances (None: it is not)."""
         self._config_queue: list[_SetupRequest] = []
+        """CONFIGURE's commands, sent one at a time."""
         self._config_current: PendingCommand | PendingParam | None = None
         self._config_request: _SetupRequest | None = None
+        self._config_params: list[_SetupRequest] = []
+        """CONFIGURE's parameter reads and sets, sent all at once on its first step ..."""
+        self._config_param_pending: list[tuple[_SetupRequest, PendingCommand | PendingParam]] | None = None
+        """... and those still unanswered."""
+        self._config_answered_s = 0.0
+        """When the vehicle last answered a CONFIGURE request (its timeout runs from here)."""
+        self._config_waiting_for = ""
+        """The request last sent again for want of an answer (named if the phase times out)."""
         self._notes: list[_RefusalNote] = []
         self.params_read: dict[str, float | None] = {}
         """What ``read_params`` read, by name (None: the vehicle has no such parameter)."""
@@ -434,6 +459,12 @@ class BringUp(_Machine):
     @property
     def ready(self) -> bool:
         return self.phase is Phase.READY
+
+    def _waited_s(self, now: float) -> float:
+        """CONFIGURE waits on progress: since the vehicle's last answer, not since the phase began."""
+        if self.phase is Phase.CONFIGURE:
+            return now - self._config_answered_s
+        return super()._waited_s(now)
 
     def _run_phase(self, now: float) -> None:
         {Phase.CONNECT: self._connect, Phase.CONFIGURE: self._configure, Phase.PREFLIGHT: self._preflight,
@@ -463,57 +494,81 @@ class BringUp(_Machine):
             self._config_queue.append(_SetupRequest(
                 lambda m=msg_id, r=hz: c.start_command(set_message_interval(m, r)),
                 f"{_message_name(msg_id)} at {hz:g} Hz", "needed", msg_id, hz))
-        for msg_id, hz in cfg.extra_intervals_hz:
+        niceties = cfg.extra_intervals_hz + dict(cfg.autopilot_intervals_hz).get(self.quirks.name, ())
+        for msg_id, hz in niceties:
             what = f"{_message_name(msg_id)} off" if hz < 0 else f"{_message_name(msg_id)} at {hz:g} Hz"
             self._config_queue.append(_SetupRequest(
                 lambda m=msg_id, r=hz: c.start_command(set_message_interval(m, r)), what, "nicety", msg_id, hz))
         for name in dict(cfg.read_params).get(self.quirks.name, ()):
-            self._config_queue.append(_SetupRequest(lambda n=name: c.start_param_read(n), name, "read"))
+            self._config_params.append(_SetupRequest(lambda n=name: c.start_param_read(n), name, "read"))
         for name, value, ptype in self.quirks.speed_limit_params(cfg.xy_vel_max_m_s, cfg.acc_hor_max_m_s2):
-            self._config_queue.append(_SetupRequest(
+            self._config_params.append(_SetupRequest(
                 lambda n=name, v=value, t=ptype: c.start_param_set(n, v, t), f"{name} = {value:g}", "param"))
+        self._config_answered_s = now
 
     def _configure(self, now: float) -> None:
+        """Commands one at a time from ``_config_queue``; parameter requests all at once."""
+        if self._config_param_pending is None:  # first step: every parameter request goes now
+            self._config_param_pending = [(req, req.start()) for req in self._config_params]
+        still: list[tuple[_SetupRequest, PendingCommand | PendingParam]] = []
+        for req, pending in self._config_param_pending:
+            if not pending.done:
+                still.append((req, pending))
+            elif (again := self._configure_answer(req, pending, now)) is not None:
+                still.append((again, again.start()))
+        self._config_param_pending = still
         cur, req = self._config_current, self._config_request
         if cur is not None:
             if not cur.done:
                 return
             assert req is not None
-            try:
-                if isinstance(cur, PendingCommand):
-                    cur.result_or_raise()
-                elif req.kind == "read":
-                    self.params_read[req.what] = cur.value_or_raise()
-                else:
-                    cur.value_or_raise()
-            except VehicleLost:
-                raise
-            except LinkTimeout:
-                if req.kind == "read":  # a parameter the vehicle does not have goes unanswered
-                    self.params_read[req.what] = None
-                    self._status(f"vehicle has no parameter {req.what}", now)
-                else:
-                    # unanswered, not refused: on a lossy link all of MAVSDK's sends can go missing;
-                    # the same request again (they are idempotent), bounded by the phase timeout
-                    self._config_queue.insert(0, req)
-                    self._status(f"no answer to {req.what}; sending it again", now, retry=True)
-            except VehicleRejected as err:
-                if req.kind == "param":
-                    raise self._fail(str(err), err.result, err) from err
-                assert isinstance(cur, PendingCommand)
-                self._refused(req, err, cur.started_s, now)
-            except MavlinkError as err:
-                raise self._fail(str(err), getattr(err, "result", None), err) from err
+            again = self._configure_answer(req, cur, now)
             self._config_current = None
+            if again is not None:
+                self._config_queue.insert(0, again)
         self._flush_notes(now)
         if self._config_queue:
             self._config_request = self._config_queue.pop(0)
             self._config_current = self._config_request.start()
             return
+        if self._config_param_pending:
+            return
         self._flush_notes(now, all_of_them=True)
         self._enter(Phase.PREFLIGHT, now, "waiting for the vehicle's pre-arm checks (position estimate)")
         self._next_report_s = now + self.config.status_period_s
         self._ask_again_s = now + self.config.ask_again_s
+
+    def _configure_answer(self, req: _SetupRequest, done: PendingCommand | PendingParam, now: float
+                          ) -> _SetupRequest | None:
+        """Take one finished CONFIGURE request's answer; return it if it must be sent again."""
+        try:
+            if isinstance(done, PendingCommand):
+                done.result_or_raise()
+            elif req.kind == "read":
+                self.params_read[req.what] = done.value_or_raise()
+            else:
+                done.value_or_raise()
+        except VehicleLost:
+            raise
+        except LinkTimeout:
+            if req.kind == "read":  # a parameter the vehicle does not have goes unanswered
+                self.params_read[req.what] = None
+                self._status(f"vehicle has no parameter {req.what}", now)
+                return None
+            # unanswered, not refused: on a lossy link all of MAVSDK's sends can go missing; the
+            # same request again (they are idempotent), bounded by the progress timeout
+            self._status(f"no answer to {req.what}; sending it again", now, retry=True)
+            self._config_waiting_for = req.what
+            return req
+        except VehicleRejected as err:
+            if req.kind == "param":
+                raise self._fail(str(err), err.result, err) from err
+            assert isinstance(done, PendingCommand)
+            self._refused(req, err, done.started_s, now)
+        except MavlinkError as err:
+            raise self._fail(str(err), getattr(err, "result", None), err) from err
+        self._config_answered_s = now
+        return None
 
     def _refused(self, req: _SetupRequest, err: VehicleRejected, sent_s: float, now: float) -> None:
         """A stream request refused: a nicety is noted; a needed stream is asked for the old way.
