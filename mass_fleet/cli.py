@@ -94,6 +94,10 @@ plots_option = click.option(
 )
 
 
+record_rate_option = click.option(
+    "--record-rate", "record_rate", default=None, metavar="HZ",
+    help="Record the trajectory (CSVs, run.mcap) at this many samples per second, at most the physics rate "
+         "(1 / run.dt_s) [default: the physics rate, every step].")
 mcap_option = click.option(
     "--mcap/--no-mcap", default=True, show_default=True,
     help="Write run.mcap for Foxglove (needs the report extra's mcap; about 2.5 s for static.yaml).",
@@ -116,9 +120,7 @@ def _numba_warning() -> None:
 @plots_option
 @mcap_option
 @click.option("--animate", is_flag=True, help="Also write run.gif.")
-@click.option("--record-rate", "record_rate", default=None, metavar="HZ",
-              help="Record the trajectory (CSVs, run.mcap) at this many samples per second, at most the "
-                   "physics rate (1 / run.dt_s) [default: the physics rate, every step].")
+@record_rate_option
 @_friendly_errors
 def sim(scenario_file: Path, out_dir: Path | None, overrides: tuple[str, ...], plots: bool, mcap: bool,
         animate: bool, record_rate: str | None) -> None:
@@ -267,11 +269,12 @@ def sweep(scenario_file: Path, seeds: int, overrides: tuple[str, ...], grid_spec
 @click.option("--secrets", "secrets_dir", type=click.Path(path_type=Path), default=None,
               help="Fleet secrets (mass-fleet keygen): signed MAVLink, authenticated Zenoh with access control.")
 @mcap_option
+@record_rate_option
 @_friendly_errors
 def up(scenario_file: Path, clock: str, out_dir: Path | None, vehicles: str, sitl_binary: Path | None,
        sitl_defaults: Path | None, zenoh_router: str | None, zenoh_config: Path | None, gcs_url: str | None,
        restart_agents: int, rt_priority: int, overrides: tuple[str, ...], echo: bool, secrets_dir: Path | None,
-       mcap: bool) -> None:
+       mcap: bool, record_rate: str | None) -> None:
     """Bring the whole fleet up on this machine: vehicles, world, one companion per agent."""
     import time
 
@@ -282,12 +285,14 @@ def up(scenario_file: Path, clock: str, out_dir: Path | None, vehicles: str, sit
     from mass_fleet.launch.supervisor import FleetOptions, run_fleet
     from mass_fleet.report.console import print_summary
     from mass_fleet.report.fleet_result import ResultError, write_fleet_outputs
+    from mass_fleet.report.run_stream import record_rate_hz
 
     try:
         gcs = None if gcs_url is None else parse_gcs_url(gcs_url)
     except ValueError as err:
         raise click.BadParameter(str(err), param_hint="--gcs") from None
     scenario = load_scenario(scenario_file, overrides)
+    rate_hz = record_rate_hz(record_rate, scenario.run.dt_s)  # refused before anything starts
     out_dir = out_dir or Path("runs") / f"{scenario.name}-{clock}-{time.strftime('%Y%m%d-%H%M%S')}"
     options = FleetOptions(echo=echo, vehicles=vehicles, zenoh_router=zenoh_router,  # type: ignore[arg-type]
                            restart_agents=restart_agents, rt_priority=rt_priority, gcs=gcs,
@@ -300,7 +305,8 @@ def up(scenario_file: Path, clock: str, out_dir: Path | None, vehicles: str, sit
               f"mass-fleet plot {out_dir})")
     try:
         figures, written = write_fleet_outputs(scenario, out_dir, clock, build.vehicle_origins(scenario),
-                                               outcome.result_extra(), plots=plots, mcap=mcap)
+                                               {**outcome.result_extra(), "record_rate_hz": rate_hz}, plots=plots,
+                                               mcap=mcap, record_rate=None if record_rate is None else rate_hz)
     except ResultError as exc:
         click.echo(f"mass-fleet: no result: {exc}", err=True)
         figures, written = None, []

@@ -15,9 +15,10 @@ The file is appended to, so a restarted companion adds its rows to its predecess
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
@@ -57,11 +58,25 @@ class AgentTicks:
 
     def until(self, end_s: float) -> AgentTicks:
         """The ticks before ``end_s``: a tick at the end of the run sends a setpoint that never flies."""
-        keep = self.t_s < end_s - 1e-9
+        return self.take(self.t_s < end_s - 1e-9)
+
+    def take(self, keep: np.ndarray) -> AgentTicks:
+        """The ticks where the mask ``keep`` is true."""
         return AgentTicks(self.t_s[keep], self.tick[keep], [p for p, k in zip(self.phase, keep, strict=True) if k],
                           self.pos_m[keep], self.vel_m_s[keep], self.accel_m_s2[keep], self.velocity_setpoints_m_s[keep],
                           self.scale[keep], self.neighbours_used[keep],
                           {j: a[keep] for j, a in self.neighbour_ages_s.items()})
+
+    @staticmethod
+    def join(parts: Sequence[AgentTicks]) -> AgentTicks:
+        """The ticks of ``parts`` (of one agent, at least one), one after the other."""
+        def cat(name: str) -> np.ndarray:
+            return np.concatenate([getattr(p, name) for p in parts])
+
+        return AgentTicks(cat("t_s"), cat("tick"), [phase for p in parts for phase in p.phase], cat("pos_m"),
+                          cat("vel_m_s"), cat("accel_m_s2"), cat("velocity_setpoints_m_s"), cat("scale"),
+                          cat("neighbours_used"),
+                          {j: np.concatenate([p.neighbour_ages_s[j] for p in parts]) for j in parts[0].neighbour_ages_s})
 
 
 class TickLogError(ValueError):
@@ -76,21 +91,42 @@ def _parse(row: list[str], phase_at: int) -> list[float] | None:
         return None
 
 
+BLOCK_ROWS = 2_000
+""":func:`tick_log_blocks` reads a tick log this many rows at a time."""
+
+
 def read_tick_log(path: Path) -> AgentTicks:
-    """Read ``agent-<i>.ticks.csv`` back; rows torn by a killed companion are skipped."""
+    """Read ``agent-<i>.ticks.csv`` back whole; rows torn by a killed companion are skipped."""
+    return AgentTicks.join(list(tick_log_blocks(path)))
+
+
+def tick_log_blocks(path: Path, rows: int | None = None) -> Iterator[AgentTicks]:
+    """``agent-<i>.ticks.csv`` a block of at most ``rows`` (:data:`BLOCK_ROWS`) rows at a time, at
+    least one block (empty for a log with no tick); rows torn by a killed companion are skipped.
+    The header is checked before the first block is returned."""
     try:
-        with path.open(newline="", encoding="utf-8") as fh:
+        fh = path.open(newline="", encoding="utf-8")
+    except OSError as exc:
+        raise TickLogError(f"cannot read the tick log {path}: {exc}") from None
+    with fh:
+        try:
             reader = csv.reader(fh)
             header = next(reader, None)
-            rows = list(reader)
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise TickLogError(f"cannot read the tick log {path}: {exc}") from None
-    if header is None or tuple(header[: len(FIXED_COLUMNS)]) != FIXED_COLUMNS:
-        raise TickLogError(f"{path} is not a tick log (its header is {header})")
-    try:
-        neighbours = [int(c[len("age_"):-len("_s")]) for c in header[len(FIXED_COLUMNS):]]
-    except ValueError:
-        raise TickLogError(f"{path}: header column that is not age_<j>_s: {header}") from None
+            if header is None or tuple(header[: len(FIXED_COLUMNS)]) != FIXED_COLUMNS:
+                raise TickLogError(f"{path} is not a tick log (its header is {header})")
+            try:
+                neighbours = [int(c[len("age_"):-len("_s")]) for c in header[len(FIXED_COLUMNS):]]
+            except ValueError:
+                raise TickLogError(f"{path}: header column that is not age_<j>_s: {header}") from None
+            first = True
+            while (block := list(itertools.islice(reader, rows or BLOCK_ROWS))) or first:
+                first = False
+                yield _ticks(block, header, neighbours)
+        except (OSError, UnicodeDecodeError, csv.Error) as exc:
+            raise TickLogError(f"cannot read the tick log {path}: {exc}") from None
+
+
+def _ticks(rows: list[list[str]], header: list[str], neighbours: list[int]) -> AgentTicks:
     phase_at = FIXED_COLUMNS.index("phase")
     whole = [(r[phase_at], numbers) for r in rows
              if len(r) == len(header) and (numbers := _parse(r, phase_at)) is not None]

@@ -9,13 +9,15 @@ simulator's ticks come from its recording (ideal bus: every neighbour's sample i
 from __future__ import annotations
 
 import logging
+import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
-from mass_fleet.agent.tick_log import AgentTicks, TickLogError, read_tick_log
+from mass_fleet.agent.tick_log import AgentTicks, TickLogError, tick_log_blocks
 from mass_fleet.config import build
 from mass_fleet.config.models import Scenario
 from mass_fleet.sim.simulator import BatchResult, Trajectory
@@ -81,20 +83,45 @@ def sim_ticks(scenario: Scenario, batch: BatchResult) -> dict[int, AgentTicks]:
     return out
 
 
-def fleet_ticks(log_dir: Path, agents: int) -> dict[int, AgentTicks]:
-    """The companions' tick logs in ``log_dir``; a missing or unreadable one is left out, with a log line."""
+class TickStream:
+    """One agent's tick log, read forward a time window at a time (:meth:`before`)."""
+
+    def __init__(self, blocks: Iterator[AgentTicks]) -> None:
+        self._blocks = blocks
+        first = next(blocks)
+        self._empty = first.take(np.zeros(len(first.t_s), dtype=bool))
+        self._held: AgentTicks | None = first
+        self.any = len(first.t_s) > 0
+        """The log holds at least one tick."""
+
+    def before(self, t_s: float) -> AgentTicks:
+        """The ticks not taken yet that are earlier than ``t_s`` (by ``AgentTicks.until``'s rule)."""
+        parts = [self._empty]
+        while self._held is not None:
+            early = self._held.t_s < t_s - 1e-9
+            parts.append(self._held.take(early))
+            if not early.all():
+                self._held = self._held.take(~early)
+                break
+            self._held = next(self._blocks, None)
+        return AgentTicks.join(parts)
+
+
+def fleet_tick_streams(log_dir: Path, agents: int) -> dict[int, TickStream]:
+    """The companions' tick logs in ``log_dir`` that hold a tick, opened to be read in time order;
+    a missing or unreadable one is left out, with a log line."""
     out = {}
     for i in range(1, agents + 1):
         path = log_dir / f"agent-{i}.ticks.csv"
         if not path.exists():
             continue
         try:
-            ticks = read_tick_log(path)
+            stream = TickStream(tick_log_blocks(path))
         except TickLogError as exc:
             log.warning("%s", exc)
             continue
-        if len(ticks.t_s):
-            out[i] = ticks
+        if stream.any:
+            out[i] = stream
     return out
 
 

@@ -96,7 +96,8 @@ class WorldRecord:
     end_vehicle_time_s: float | None = None
     """Realtime with a vehicle simulator: its clock when the run ended (the result's truth ends there)."""
     scale: list[tuple[float, float]] = field(default_factory=list)
-    """(t_s, agent 1's scale) per tick."""
+    """(t_s, agent 1's scale) at the first tick and at each tick where it changed: the scale
+    in force at ``t`` is that of the last entry before it (a list per tick grew with the run)."""
     late_setpoints: dict[int, int] = field(default_factory=dict)
     """sysid -> ticks whose setpoint did not arrive in time."""
     missing_agents: list[int] = field(default_factory=list)
@@ -231,7 +232,8 @@ class World:
         leader = self.watch.snapshot().get(1)
         if leader is None:
             return False
-        self.record.scale.append((round(leader.state.t_s, 9), leader.state.scale))
+        if not self.record.scale or self.record.scale[-1][1] != leader.state.scale:
+            self.record.scale.append((round(leader.state.t_s, 9), leader.state.scale))
         c = self.field.centre(t_s)
         return math.hypot(leader.state.pos_m[0] - c[0], leader.state.pos_m[1] - c[1]) <= self.scenario.run.capture_radius_m
 
