@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import subprocess
 import sys
 import threading
@@ -18,9 +19,16 @@ from mass_fleet.sim.simulator import simulate
 UP_TIMEOUT_S = 600
 
 
-def up(scenario: Path, out: Path, clock: str, *extra: str, on_start=None) -> subprocess.CompletedProcess[str]:
-    proc = subprocess.Popen([sys.executable, "-m", "mass_fleet", "up", str(scenario), "--clock", clock, "--out", str(out), *extra],
-                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+def up(scenario: Path, out: Path, clock: str, *extra: str, on_start=None, nice: int = 0,
+       on_process=None) -> subprocess.CompletedProcess[str]:
+    """Run `mass-fleet up` to its end; ``on_start(out)`` in a thread beside it, ``nice`` its CPU
+    niceness (its processes inherit it), ``on_process(popen)`` told the process once started."""
+    command = [sys.executable, "-m", "mass_fleet", "up", str(scenario), "--clock", clock, "--out", str(out), *extra]
+    if nice:
+        command = [shutil.which("nice") or "nice", "-n", str(nice), *command]
+    proc = subprocess.Popen(command, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    if on_process is not None:
+        on_process(proc)
     watcher = None
     if on_start is not None:
         watcher = threading.Thread(target=on_start, args=(out,), daemon=True)

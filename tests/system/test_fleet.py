@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from background_fleets import BackgroundFleets
 from fleet_checks import (assert_within_fleet_tolerance, assert_within_realtime_tolerance, setpoints_in_tlog, sim_result,
                           stall_vehicles_near_capture, up, worst_neighbour_age_s)
 from helpers import SCENARIOS
@@ -71,32 +72,35 @@ TWO_AT_ONCE = 2
 """Lockstep fleets at once: one 7-agent fleet keeps ~1.6 of the 2 cores busy (the rest is the
 conductor waiting for the slowest process), so two overlap their waits; a lockstep run's figures
 do not depend on its speed."""
+CANONICAL_OBSERVER = OutsideObserver()
+"""Watches static_mapf's router from outside (see the test)."""
+
+
+def canonical_fleets(root: Path) -> BackgroundFleets:
+    """The six canonical scenarios through `up --clock lockstep`, two fleets at a time (free ports
+    and fleet ids keep them apart); static_mapf with an outside observer on its router. The suite's
+    conftest starts them in the background once collection picked a test that needs them."""
+    return BackgroundFleets(root, {name: SCENARIOS / f"{name}.yaml" for name in CANONICAL}, TWO_AT_ONCE,
+                            on_start={"static_mapf": CANONICAL_OBSERVER})
 
 
 @pytest.fixture(scope="module")
-def canonical_runs(tmp_path_factory):
-    """The six canonical scenarios through `up --clock lockstep`, two fleets at a time (free ports
-    and fleet ids keep them apart); static_mapf with an outside observer on its router."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    root = tmp_path_factory.mktemp("canonical")
-    observer = OutsideObserver()
-
-    def run(name):
-        done = up(SCENARIOS / f"{name}.yaml", root / name, "lockstep",
-                  on_start=observer if name == "static_mapf" else None)
-        return name, (done, root / name)
-
-    with ThreadPoolExecutor(TWO_AT_ONCE) as pool:
-        runs = dict(pool.map(run, CANONICAL))
-    return runs, observer
+def canonical_runs(request, tmp_path_factory):
+    """The canonical runs, flown in the background since collection (tests/system/conftest.py), or
+    here and now when that did not start them."""
+    fleets = getattr(request.config, "canonical_fleets", None)
+    if fleets is None:
+        fleets = canonical_fleets(tmp_path_factory.mktemp("canonical"))
+        fleets.start()
+        request.addfinalizer(fleets.stop)
+    return fleets, CANONICAL_OBSERVER
 
 
 @pytest.mark.timeout(1200)  # the first one waits for all six runs
 @pytest.mark.parametrize("name", CANONICAL)
 def test_that_lockstep_up_gives_the_simulators_figures(canonical_runs, name):
-    runs, shared_observer = canonical_runs
-    done, out = runs[name]
+    fleets, shared_observer = canonical_runs
+    done, out = fleets.result(name, timeout_s=1100)
     observer = shared_observer if name == "static_mapf" else None
     assert done.returncode == 0, done.stderr[-3000:]
     result = json.loads((out / "result.json").read_text())
