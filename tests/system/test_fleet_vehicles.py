@@ -41,10 +41,10 @@ def test_that_the_fleet_flies_ardupilot_vehicles_guided_with_takeoff_and_matches
         log = (out / "logs" / f"agent-{i}.log").read_text()
         assert "(ardupilot)" in log and "switching to GUIDED" in log and "NAV_TAKEOFF" in log, log[-2000:]
         assert "pre-arm checks not passed yet" in log
-        # the real autopilot's habits: streams it has not are DENIED and the bring-up goes on; arming
-        # FAILS until the EKF uses its position, and is retried in the vehicle's own words
-        assert "ALTITUDE off refused (DENIED; vehicle says: No ap_message for mavlink id (141)); going on" in log
-        assert "TIMESYNC off refused (DENIED; vehicle says: No ap_message for mavlink id (111)); going on" in log
+        # the real autopilot's habits: it streams only what it is asked for, so it is not asked to
+        # stop PX4's streams (it would DENY each, tests/mavlink/test_against_stub.py); arming FAILS
+        # until the EKF uses its position, and is retried in the vehicle's own words
+        assert "off refused" not in log, log[-2000:]
         assert "arming refused (FAILED)" in log and "vehicle says: Arm: Need Position Estimate" in log
     # and the run gives the simulator's figures (lockstep tolerance)
     assert_within_fleet_tolerance(result_of(out), sim_result(SMALL), moving=False)
