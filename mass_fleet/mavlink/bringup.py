@@ -10,7 +10,8 @@ is noted and the bring-up goes on. Its commands go one at a time (a COMMAND_ACK 
 command, so two SET_MESSAGE_INTERVALs in flight could not be told apart); its parameter reads and
 sets, answered by name, all go at once. Its timeout is on progress, not on the whole phase: it
 fails when the vehicle has answered nothing for ``configure_timeout_s`` (over a lossy radio, twenty
-round trips with retries and two unanswered reads took 5-9.5 s of a 10 s whole-phase limit). PREFLIGHT waits for the autopilot's own pre-arm checks
+round trips with retries and two unanswered reads took 5-9.5 s of a 10 s whole-phase limit).
+PREFLIGHT waits for the autopilot's own pre-arm checks
 (SYS_STATUS ``MAV_SYS_STATUS_PREARM_CHECK`` healthy), asking again while no SYS_STATUS comes:
 silence is never health. Real ArduCopter SITL shows the checks passed ~22 s after boot yet answers
 an arm FAILED ("Arm: Need Position Estimate") for ~18 s more; PX4 answers TEMPORARILY_REJECTED
