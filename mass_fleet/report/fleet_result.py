@@ -27,7 +27,7 @@ from mass_fleet.report.flight_log import fleet_tick_streams
 from mass_fleet.report.results import result_document
 from mass_fleet.report.run_stream import RunRecorder
 from mass_fleet.report.thinning import join, take
-from mass_fleet.sim.simulator import BatchResult, Trajectory
+from mass_fleet.sim.simulator import Trajectory
 
 
 class ResultError(MassFleetError):
@@ -215,15 +215,6 @@ def _run_figures(scenario: Scenario, out_dir: Path, world: dict[str, Any], spawn
         "late_setpoints": world.get("late_setpoints", {}),
     })
     return figures
-
-
-def fleet_result(scenario: Scenario, out_dir: Path, spawn_m: np.ndarray) -> BatchResult:
-    """Figures and trajectory (in memory) of the fleet run in ``out_dir`` (``truth.csv`` + ``world.json``)."""
-    world = _world_document(out_dir)
-    figures = _run_figures(scenario, out_dir, world, spawn_m)
-    trajectory = fleet_trajectory(scenario, out_dir / "truth.csv", world, spawn_m)
-    keep = trajectory.t_s <= figures.duration_s + 1e-9
-    return BatchResult([scenario.run.seed], [figures], take(trajectory, keep))
 
 
 def write_fleet_outputs(scenario: Scenario, out_dir: Path, mode: str, spawn_m: np.ndarray,

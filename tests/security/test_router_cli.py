@@ -13,6 +13,15 @@ from security_helpers import WAIT_S, RouterProcess
 pytestmark = [pytest.mark.slow, pytest.mark.zenoh]
 
 
+
+def _assert_agent_2_is_seen_alive(bus: ZenohBus) -> None:
+    """The session works: agent 2's own liveliness token comes back to it through the router."""
+    watcher = bus.supervisor_endpoint("f")
+    agent = bus.agent_endpoint("f", 2, set())
+    assert watcher.wait(lambda s: 2 in s.alive_agents(), WAIT_S)
+    agent.close()
+    watcher.close()
+
 def test_that_the_router_command_admits_only_the_fleet_s_users(fleet_secrets: FleetSecrets) -> None:
     # given `mass-fleet router --listen EP --secrets DIR`, once it says it is listening
     router = RouterProcess(free_tcp_endpoint(), str(fleet_secrets.directory))
@@ -23,11 +32,7 @@ def test_that_the_router_command_admits_only_the_fleet_s_users(fleet_secrets: Fl
             ZenohBus.open(client_endpoint(router.endpoint))
         with ZenohBus.open(client_endpoint(router.endpoint, fleet_secrets.agent_credentials(2))) as bus:
             # then only agent 2 gets a session, and it works (its own token comes back to it)
-            watcher = bus.supervisor_endpoint("f")
-            agent = bus.agent_endpoint("f", 2, set())
-            assert watcher.wait(lambda s: 2 in s.alive_agents(), WAIT_S)
-            agent.close()
-            watcher.close()
+            _assert_agent_2_is_seen_alive(bus)
     finally:
         router.stop()
 
@@ -50,11 +55,7 @@ def test_that_the_router_command_over_tls_admits_only_holders_of_a_fleet_certifi
                                                                               theirs.certificate, theirs.private_key)))
         # and with its own it gets a working session
         with ZenohBus.open(client_endpoint(router.endpoint, auth, tls=mine)) as bus:
-            watcher = bus.supervisor_endpoint("f")
-            agent = bus.agent_endpoint("f", 2, set())
-            assert watcher.wait(lambda s: 2 in s.alive_agents(), WAIT_S)
-            agent.close()
-            watcher.close()
+            _assert_agent_2_is_seen_alive(bus)
     finally:
         router.stop()
 
