@@ -34,17 +34,18 @@ from __future__ import annotations
 
 import json
 import re
-import threading
+import subprocess
 from collections import Counter
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
+from fleet_checks import up
 from fleet_fuzzer import FleetFuzzer
 from mass_fleet.comms.fuzz import KINDS
+from mass_fleet.comms.zenoh_config import ZenohEndpoint, free_tcp_endpoint, open_session
 from mass_fleet.config import build, load_scenario
-from mass_fleet.launch.supervisor import FleetOptions, FleetOutcome, run_fleet
-from mass_fleet.report.fleet_result import write_fleet_outputs
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 SCENARIO = Path(__file__).resolve().parent / "small_fleet.yaml"
@@ -53,21 +54,37 @@ DONE_MARGIN_TICKS = 50
 """A second of flight at the small fleet's 50 Hz."""
 
 
-def fly(out: Path, fuzzer: FleetFuzzer | None = None) -> FleetOutcome:
-    """One lockstep run of the small fleet, with ``fuzzer`` attacking it from a thread."""
-    attack = threading.Thread(target=fuzzer, args=(out,), daemon=True) if fuzzer is not None else None
-    if attack is not None:
-        attack.start()
+FLEET_NICE = 10
+"""Both fleets fly at this CPU niceness; the attacker and the Zenoh router (this process) at the
+test's. A lockstep fleet runs as fast as its CPU lets it, and the attacker paces itself on the
+fleet's ticks: at one priority, on a loaded machine, the fleet won the race and ended before the
+last payloads were sent; with the router niced too, payloads the attacker had sent were still in
+the router's queues when the companions logged their counters. Lockstep figures do not depend on
+CPU, so the niceness changes nothing the test compares."""
+
+
+@pytest.fixture
+def router() -> Iterator[str]:
+    """A Zenoh router in this process, on a free 127.0.0.1 port: the fleets fly through it."""
+    endpoint = free_tcp_endpoint()
+    session = open_session(ZenohEndpoint(mode="router", listen=(endpoint,)))
     try:
-        outcome = run_fleet(SCENARIO, [], "lockstep", out, options=FleetOptions(handle_signals=False))
+        yield endpoint
     finally:
-        if attack is not None:
-            fuzzer.stop.set()  # type: ignore[union-attr]
-            attack.join(60)
-    if outcome.outcome == "completed":  # result.json, as `mass-fleet up` writes it
-        scenario = load_scenario(SCENARIO)
-        write_fleet_outputs(scenario, out, "lockstep", build.start_positions(scenario), {"outcome": outcome.outcome})
-    return outcome
+        session.close()
+
+
+def fly(out: Path, router: str, fuzzer: FleetFuzzer | None = None) -> tuple[subprocess.CompletedProcess[str], dict]:
+    """One lockstep `mass-fleet up` of the small fleet through ``router``, with ``fuzzer``
+    attacking it from a thread; the process and its result.json."""
+    try:
+        done = up(SCENARIO, out, "lockstep", "--no-mcap", "--zenoh-router", router, on_start=fuzzer,
+                  nice=FLEET_NICE)
+    finally:
+        if fuzzer is not None:
+            fuzzer.stop.set()
+    assert done.returncode == 0, (done.stdout[-2000:], done.stderr[-3000:])
+    return done, json.loads((out / "result.json").read_text())
 
 
 def counters(out: Path, agent_id: int, kind: str) -> Counter[str]:
@@ -78,7 +95,7 @@ def counters(out: Path, agent_id: int, kind: str) -> Counter[str]:
     return Counter(json.loads(found[-1]))
 
 
-def test_that_a_fleet_under_hostile_network_input_flies_exactly_as_without(tmp_path: Path) -> None:
+def test_that_a_fleet_under_hostile_network_input_flies_exactly_as_without(tmp_path: Path, router: str) -> None:
     # given the small fleet in lockstep (four agents, every one agent 2's neighbour but itself)
     scenario = load_scenario(SCENARIO)
     graph = build.scenario_graph(scenario)
@@ -89,9 +106,8 @@ def test_that_a_fleet_under_hostile_network_input_flies_exactly_as_without(tmp_p
     # overload 2 cores, and the attacker, falling behind, sent its last payloads as the companions
     # were ending, too late to be counted)
     fuzzer = FleetFuzzer(payloads=10_000, target_agent=TARGET)
-    clean = fly(tmp_path / "clean")
-    assert clean.outcome == "completed", clean.error
-    attacked = fly(tmp_path / "attacked", fuzzer)
+    _, clean = fly(tmp_path / "clean", router)
+    _, result = fly(tmp_path / "attacked", router, fuzzer)
     # then the attack ran in flight, sent every class, and >= 10 000 payloads on the companions' keys
     assert fuzzer.error is None, fuzzer.error
     by_target = Counter({t: 0 for t in ("state", "truth", "tick", "status")})
@@ -99,17 +115,15 @@ def test_that_a_fleet_under_hostile_network_input_flies_exactly_as_without(tmp_p
         by_target[target] += n
     assert by_target["state"] + by_target["tick"] >= 10_000 and by_target["truth"] > 0
     assert {kind for (_t, kind, _r) in fuzzer.sent} == set(KINDS)
-    # and the fleet completed, no process failed, and it flew exactly the clean run
-    assert attacked.outcome == "completed", (attacked.error, attacked.last_lines)
-    result = json.loads((tmp_path / "attacked" / "result.json").read_text())
-    # (and it was done a second of flight before the end, so that every payload had arrived
-    # before the companions logged their counters)
+    # and it was done a second of flight before the end, so that every payload had arrived
+    # before the companions logged their counters
     assert fuzzer.done_at_tick is not None and fuzzer.done_at_tick + DONE_MARGIN_TICKS < result["ticks"], \
         (fuzzer.done_at_tick, result["ticks"])
+    # and the fleet completed, no process failed, and it flew exactly the clean run
     run = json.loads((tmp_path / "attacked" / "run.json").read_text())
     assert all(p["exit_code"] == 0 for p in run["processes"] if p["role"] in ("agent", "world"))
-    assert result["reached"]
-    assert (tmp_path / "attacked" / "result.json").read_bytes() == (tmp_path / "clean" / "result.json").read_bytes()
+    assert result["outcome"] == "completed" and result["reached"]
+    assert result == clean
     for i in agents:
         # and each companion counted every payload on a key it reads under the generator's reason,
         # and accepted exactly what it accepted in the clean run (no hostile payload got through)
