@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
 from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
@@ -74,9 +73,9 @@ def router() -> Iterator[str]:
         session.close()
 
 
-def fly(out: Path, router: str, fuzzer: FleetFuzzer | None = None) -> tuple[subprocess.CompletedProcess[str], dict]:
+def fly(out: Path, router: str, fuzzer: FleetFuzzer | None = None) -> dict:
     """One lockstep `mass-fleet up` of the small fleet through ``router``, with ``fuzzer``
-    attacking it from a thread; the process and its result.json."""
+    attacking it from a thread; its result.json."""
     try:
         done = up(SCENARIO, out, "lockstep", "--no-mcap", "--zenoh-router", router, on_start=fuzzer,
                   nice=FLEET_NICE)
@@ -84,7 +83,7 @@ def fly(out: Path, router: str, fuzzer: FleetFuzzer | None = None) -> tuple[subp
         if fuzzer is not None:
             fuzzer.stop.set()
     assert done.returncode == 0, (done.stdout[-2000:], done.stderr[-3000:])
-    return done, json.loads((out / "result.json").read_text())
+    return json.loads((out / "result.json").read_text())
 
 
 def counters(out: Path, agent_id: int, kind: str) -> Counter[str]:
@@ -106,8 +105,8 @@ def test_that_a_fleet_under_hostile_network_input_flies_exactly_as_without(tmp_p
     # overload 2 cores, and the attacker, falling behind, sent its last payloads as the companions
     # were ending, too late to be counted)
     fuzzer = FleetFuzzer(payloads=10_000, target_agent=TARGET)
-    _, clean = fly(tmp_path / "clean", router)
-    _, result = fly(tmp_path / "attacked", router, fuzzer)
+    clean = fly(tmp_path / "clean", router)
+    result = fly(tmp_path / "attacked", router, fuzzer)
     # then the attack ran in flight, sent every class, and >= 10 000 payloads on the companions' keys
     assert fuzzer.error is None, fuzzer.error
     by_target = Counter({t: 0 for t in ("state", "truth", "tick", "status")})
