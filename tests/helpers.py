@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import subprocess
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -31,3 +33,17 @@ def stop_process(proc: subprocess.Popen, grace_s: float = 10.0) -> None:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(grace_s)
+
+
+@contextmanager
+def zenoh_router() -> Iterator[str]:
+    """A Zenoh router in this process on a free 127.0.0.1 port (multicast scouting off, as every
+    config the project opens); yields its endpoint and closes it after."""
+    from mass_fleet.comms.zenoh_config import ZenohEndpoint, free_tcp_endpoint, open_session
+
+    endpoint = free_tcp_endpoint()
+    router = open_session(ZenohEndpoint(mode="router", listen=(endpoint,)))
+    try:
+        yield endpoint
+    finally:
+        router.close()

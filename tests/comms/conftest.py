@@ -13,19 +13,14 @@ import pytest
 
 
 from comms_net import Net, _fleet_ids  # noqa: E402,F401
+from helpers import zenoh_router  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def router_endpoint() -> Iterator[str]:
     """A zenoh router listening on a free 127.0.0.1 port, shared by the module's tests."""
-    from mass_fleet.comms.zenoh_config import ZenohEndpoint, free_tcp_endpoint, open_session
-
-    endpoint = free_tcp_endpoint()
-    router = open_session(ZenohEndpoint(mode="router", listen=(endpoint,)))
-    try:
+    with zenoh_router() as endpoint:
         yield endpoint
-    finally:
-        router.close()
 
 
 @pytest.fixture

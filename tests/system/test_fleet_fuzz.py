@@ -42,8 +42,8 @@ import pytest
 
 from fleet_checks import up
 from fleet_fuzzer import FleetFuzzer
+from helpers import zenoh_router
 from mass_fleet.comms.fuzz import KINDS
-from mass_fleet.comms.zenoh_config import ZenohEndpoint, free_tcp_endpoint, open_session
 from mass_fleet.config import build, load_scenario
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
@@ -65,12 +65,8 @@ CPU, so the niceness changes nothing the test compares."""
 @pytest.fixture
 def router() -> Iterator[str]:
     """A Zenoh router in this process, on a free 127.0.0.1 port: the fleets fly through it."""
-    endpoint = free_tcp_endpoint()
-    session = open_session(ZenohEndpoint(mode="router", listen=(endpoint,)))
-    try:
+    with zenoh_router() as endpoint:
         yield endpoint
-    finally:
-        session.close()
 
 
 def fly(out: Path, router: str, fuzzer: FleetFuzzer | None = None) -> dict:
