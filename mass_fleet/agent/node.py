@@ -46,11 +46,19 @@ from mass_fleet.mavlink.autopilots import ModeKind
 from mass_fleet.mavlink.bringup import BringUp, BringUpConfig, Phase, Shutdown, Status, Target
 from mass_fleet.mavlink.errors import MavlinkError, VehicleLost
 from mass_fleet.mavlink.vehicle import VehicleClient
+from mass_fleet.world.conductor import LOCKSTEP_LOSS_TIMEOUT_S
 from mass_fleet.world.truth import GroundTruth
+from mass_fleet.world.vehicle_clock_limit import VehicleClockLimit
 
 log = logging.getLogger("mass_fleet.agent")
 ClockMode = Literal["realtime", "lockstep"]
 _STEP_S = 0.05  # bring-up / shutdown machine rate (20 Hz)
+LOCKSTEP_VEHICLE_SILENCE_S = 2 * LOCKSTEP_LOSS_TIMEOUT_S
+"""Lockstep: how long the vehicle may be silent before it counts as lost (realtime: MAVSDK's 3 s).
+Its simulator sends only when the world steps it, and the world holds a step up to
+LOCKSTEP_LOSS_TIMEOUT_S for one slow companion, and longer on a machine short of CPU: 3 s would take
+that pause for a lost vehicle. A vehicle simulator that dies is the world's to report (it steps the
+vehicles over its control channel)."""
 SIH_DRAG_PARAMS = ("SIH_KDV", "SIH_MASS")
 """PX4 SIH's airframe: drag force KDV * v on a body of MASS (simulator_sih)."""
 REFERENCE_TRIM_PER_S = 0.3
@@ -223,7 +231,8 @@ class AgentNode:
         self.tick_log = TickLog(config.ticks_log, self.slots) if config.ticks_log is not None else None
         self.client = vehicle if vehicle is not None else VehicleClient(
             config.vehicle_url, clock=clock, tlog=config.tlog, signing_key=config.signing_key,
-            signing_timestamp=config.signing_timestamp)
+            signing_timestamp=config.signing_timestamp,
+            **({"heartbeat_timeout_s": LOCKSTEP_VEHICLE_SILENCE_S} if config.clock == "lockstep" else {}))
         if config.clock == "lockstep":
             self.client.setpoint_stamp_ms = lambda: 0
         self.selector = selectors.DefaultSelector()
@@ -292,14 +301,17 @@ class AgentNode:
     def _run_machine(self, machine: BringUp | Shutdown, done: Callable[[], bool], timeout_s: float) -> None:
         """Step a bring-up/shutdown machine until ``done()``.
 
-        Realtime: at 20 Hz on the wall clock. Lockstep: once per vehicle step (each brings new
-        telemetry), on the vehicle's clock, so the setpoint stream keeps pace with the simulated
-        autopilot however fast the conductor runs it (its COM_OF_LOSS_T is in vehicle time too).
+        Realtime: at 20 Hz on the wall clock, for ``timeout_s``. Lockstep: once per vehicle step (each
+        brings new telemetry), on the vehicle's clock, so the setpoint stream keeps pace with the
+        simulated autopilot however fast the conductor runs it (its COM_OF_LOSS_T is in vehicle time
+        too); and for as long as ``timeout_s`` would take at the world's pre-release pace, on that
+        clock (vehicle_clock_limit.py), so a companion short of CPU is slow, not failed.
         The machine's clock counts from the first telemetry it sees, so vehicle time that passed
         before (the world stepping the vehicles while this companion warmed up) cannot time out the
         phase it is in.
         """
         deadline = self.clock() + timeout_s
+        limit = VehicleClockLimit.at_pre_release_pace(timeout_s)
         next_step = self.clock()
         last: tuple[int | None, int] | None = None
         first_ms: int | None = None
@@ -313,7 +325,8 @@ class AgentNode:
                 if seen != last:
                     first_ms = stamp if first_ms is None else first_ms
                     machine.step(0.0 if stamp is None or first_ms is None else (stamp - first_ms) / 1000.0)
-                    last = seen
+                over = limit.exceeded(now, None if stamp is None else stamp / 1000.0, moved=seen != last)
+                last = seen
                 self._select(0.05)
                 self.client.poll()
             else:
@@ -321,8 +334,9 @@ class AgentNode:
                     machine.step(now)
                     next_step += _STEP_S
                 self._select(max(0.0, min(next_step - self.clock(), 0.05)))
-            if now > deadline:
-                raise AgentError(f"agent {self.i}: {machine.phase.name.lower()} did not finish within {timeout_s:.0f} s")
+                over = f"{timeout_s:.0f} s" if now > deadline else None
+            if over:
+                raise AgentError(f"agent {self.i}: {machine.phase.name.lower()} did not finish within {over}")
 
     # ------------------------------------------------------------------ phases
 
@@ -363,6 +377,7 @@ class AgentNode:
         zero-velocity hold stamped per step, and the simulator places it on the start at release."""
         last_answered = None
         deadline = self.clock() + self.cfg.ready_timeout_s
+        limit = VehicleClockLimit.at_pre_release_pace(self.cfg.ready_timeout_s)
         next_hold = self.clock()
         while True:
             self.client.poll()
@@ -375,16 +390,20 @@ class AgentNode:
                 # one hold per vehicle step (each brings new telemetry), stamped just before that
                 # step's time: it keeps offboard alive and can never pass for a law setpoint
                 p = self.client.position
-                if p is not None and p.time_boot_ms != last_answered:
+                stepped = p is not None and p.time_boot_ms != last_answered
+                if p is not None and stepped:
                     self.client.send_hold(time_boot_ms=p.time_boot_ms - 1)
                     last_answered = p.time_boot_ms
-            elif now >= next_hold:
-                self.client.send_position(self.machine.target.ned, self.machine.target.yaw_rad)
-                next_hold = now + _STEP_S
+                over = limit.exceeded(now, None if p is None else p.time_boot_ms / 1000.0, moved=stepped)
+            else:
+                if now >= next_hold:
+                    self.client.send_position(self.machine.target.ned, self.machine.target.yaw_rad)
+                    next_hold = now + _STEP_S
+                over = f"{self.cfg.ready_timeout_s:.0f} s" if now > deadline else None
             if now - self._last_status > 1.0:
                 self._set_phase(AgentPhase.READY)
-            if now > deadline:
-                raise AgentError(f"agent {self.i}: not released within {self.cfg.ready_timeout_s:.0f} s")
+            if over:
+                raise AgentError(f"agent {self.i}: not released within {over}")
             self._select(0.02)
 
     def _position(self, now_s: float | None = None) -> tuple[np.ndarray, np.ndarray, float]:

@@ -37,6 +37,7 @@ from mass_fleet.config.models import Scenario
 from mass_fleet.errors import MassFleetError
 from mass_fleet.world.states_log import StatesLog
 from mass_fleet.world.truth import GroundTruth
+from mass_fleet.world.vehicle_clock_limit import PRE_RELEASE_SPEEDUP, VehicleClockLimit
 from mass_fleet.world.vehicle_control import VehicleControl, VehicleControlError
 
 log = logging.getLogger("mass_fleet.world")
@@ -59,11 +60,6 @@ LOCKSTEP_LOSS_TIMEOUT_S = 15.0
 counting it late. Longer than a companion's own wait for a neighbour (AgentConfig), so that one
 which waited out a slow neighbour still answers the tick; a dead companion's token is gone at
 once and it is not waited for."""
-PRE_RELEASE_SPEEDUP = 4.0
-"""Lockstep, before release and after the end: the vehicles' clock runs this many times faster than
-the wall clock while the companions bring their vehicles up or down. The companions' bring-up runs
-on their wall clock (20 Hz), so this must stay well below what keeps their setpoint stream within
-the autopilot's COM_OF_LOSS_T (1 s of vehicle time against 1/20 s x 4 = 0.2 s here; 8x lost offboard under load)."""
 TICK_RATE_HZ = 10.0
 """Realtime, and lockstep before release and after the end (by the vehicles' clock): how often the
 world publishes its tick (and truth). Nothing a companion does per control tick waits for it."""
@@ -166,9 +162,16 @@ class World:
         return self.control.time_us() / 1e6
 
     def wait_until_ready(self, timeout_s: float) -> None:
-        """Keep the clock going (at wall speed) until every agent holds at its start."""
+        """Keep the clock going until every agent holds at its start.
+
+        Realtime: for ``timeout_s``. Lockstep: as long as that would take at the pre-release pace,
+        on the vehicles' clock (vehicle_clock_limit.py): a machine short of CPU slows the bring-up,
+        it does not fail it."""
         deadline = time.monotonic() + timeout_s
+        limit = VehicleClockLimit.at_pre_release_pace(timeout_s)
         next_step = time.monotonic()
+        vehicle_s: float | None = None
+        moved = False
         while True:
             phases = self._phases()
             if len(phases) == self.n and all(p == AgentPhase.READY for p in phases.values()):
@@ -178,11 +181,14 @@ class World:
                 why = "; ".join(f"agent {i}: {statuses[i].text}" for i in failed if i in statuses and statuses[i].text)
                 raise WorldError(f"agent(s) {failed} failed during bring-up" + (f" ({why})" if why else ""))
             now = time.monotonic()
-            if now > deadline:
+            over = limit.exceeded(now, vehicle_s, moved) if self.clock == "lockstep" else (
+                f"{timeout_s:.0f} s" if now > deadline else None)
+            if over:
                 waiting = {i: phases.get(i, AgentPhase.STARTING).label for i in range(1, self.n + 1) if phases.get(i) != AgentPhase.READY}
-                raise WorldError(f"agents not ready after {timeout_s:.0f} s: {waiting}")
+                raise WorldError(f"agents not ready after {over}: {waiting}")
             if self.clock == "lockstep":
                 vt = self._step_companions_in_offboard()
+                moved, vehicle_s = vt / 1e6 != vehicle_s, vt / 1e6
                 if self._publish_now():
                     self._publish(-1, -1.0, vt / 1e6, released=False)
                 next_step = self._pace(next_step)
@@ -328,11 +334,13 @@ class World:
             self.states_log.record(t_s, self.watch.snapshot())
 
     def wind_down(self, timeout_s: float) -> None:
-        """After the end: keep the clock going while the companions land, until they are gone.
+        """After the end: keep the clock going while the companions land, until they are gone or
+        ``timeout_s`` has passed (lockstep: at the pre-release pace, on the vehicles' clock).
 
         Lockstep: not before every live companion has heard the run is over (HOLD, or beyond): the
         first step's telemetry would otherwise begin one more tick in those that have not."""
         deadline = time.monotonic() + timeout_s
+        limit = VehicleClockLimit.at_pre_release_pace(timeout_s)
         k = self.record.ticks
         next_step = time.monotonic()
         if self.clock == "lockstep":
@@ -343,13 +351,19 @@ class World:
             if not self.watch.wait(heard, LOCKSTEP_LOSS_TIMEOUT_S):
                 log.warning("companions %s did not report the end within %.0f s; landing anyway", sorted(
                     i for i, p in self._phases().items() if p < AgentPhase.HOLD), LOCKSTEP_LOSS_TIMEOUT_S)
-        while self.watch.alive_agents() and time.monotonic() < deadline:
+        last_vt = None
+        while self.watch.alive_agents():
             if self.clock == "lockstep":
                 vt = self._step_companions_in_offboard()
+                moved, last_vt = vt != last_vt, vt
+                if limit.exceeded(time.monotonic(), vt / 1e6, moved):
+                    break
                 if self._publish_now():
                     self._publish(k, k * self.period_s, vt / 1e6, released=True, finished=True)
                 next_step = self._pace(next_step)
             else:
+                if time.monotonic() >= deadline:
+                    break
                 self._publish(k, k * self.period_s, 0.0, released=True, finished=True)
                 self.watch.wait(lambda s: not s.alive_agents(), 1.0 / TICK_RATE_HZ)
         self.record.missing_agents = sorted(self.watch.alive_agents())

@@ -41,7 +41,7 @@ class OutsideObserver:
         from mass_fleet.comms.zenoh_bus import ZenohBus
         from mass_fleet.comms.zenoh_config import client_endpoint
 
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 600  # the run is a background one (at nice 19): its waits are long
         run = None
         while time.monotonic() < deadline:  # run.json appears with the endpoint once the router is up
             try:
@@ -57,7 +57,7 @@ class OutsideObserver:
         with ZenohBus.open(client_endpoint(run["zenoh_endpoint"])) as bus:
             watch = bus.supervisor_endpoint(run["fleet"])
             key = FleetKeys(run["fleet"]).state(2)
-            ok = watch.wait(lambda w: len(w.snapshot()) == 7, 300)
+            ok = watch.wait(lambda w: len(w.snapshot()) == 7, 900)
             if not ok:
                 self.error = "never saw all 7 agents' states"
                 return

@@ -1,0 +1,56 @@
+"""How long a lockstep bring-up or landing may take: counted on the vehicles' clock.
+
+In lockstep the world runs the vehicles' clock and every process follows it, so a machine short of
+CPU (a busy CI runner, ``nice 19``) must slow a run down and never fail it. A limit in wall seconds
+would fail it: a fleet at nice 19 beside a busy test suite can climb for minutes of wall time,
+well within its climb's limit in vehicle time. So the budget is in vehicle seconds; the wall clock
+only ends a wait whose vehicles' clock stopped (a world or a vehicle simulator that hung or died).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+PRE_RELEASE_SPEEDUP = 4.0
+"""Lockstep, before release and after the end: the vehicles' clock runs this many times faster than
+the wall clock while the companions bring their vehicles up or down. The companions' bring-up runs
+on their wall clock (20 Hz), so this must stay well below what keeps their setpoint stream within
+the autopilot's COM_OF_LOSS_T (1 s of vehicle time against 1/20 s x 4 = 0.2 s here; 8x lost offboard under load).
+A wait that may take ``T`` wall seconds on a machine that keeps this pace may take ``T`` times this
+in vehicle seconds (:meth:`VehicleClockLimit.at_pre_release_pace`)."""
+
+
+@dataclass
+class VehicleClockLimit:
+    """``budget_s`` of the vehicles' clock from its first reading, and ``stall_s`` of the wall
+    clock without it moving. A pure step: the caller reads both clocks."""
+
+    budget_s: float
+    stall_s: float
+    _first_vehicle_s: float | None = None
+    _last_vehicle_s: float | None = None
+    _last_move_wall_s: float | None = None
+
+    @classmethod
+    def at_pre_release_pace(cls, wall_s: float) -> VehicleClockLimit:
+        """The limit for a wait of ``wall_s`` on a machine that keeps PRE_RELEASE_SPEEDUP; its clock
+        may stall as long."""
+        return cls(budget_s=wall_s * PRE_RELEASE_SPEEDUP, stall_s=wall_s)
+
+    def exceeded(self, wall_s: float, vehicle_s: float | None, moved: bool) -> str | None:
+        """What was exceeded ("480 s of vehicle time"), or None while the wait may go on.
+
+        ``vehicle_s`` is the vehicles' clock now (None before it is known); ``moved`` says the
+        vehicle was heard from since the last call (a new message counts before its clock is known)."""
+        if self._last_move_wall_s is None or moved:
+            self._last_move_wall_s = wall_s
+        if vehicle_s is not None:
+            if self._first_vehicle_s is None:
+                self._first_vehicle_s = vehicle_s
+            self._last_vehicle_s = vehicle_s
+        if self._first_vehicle_s is not None and self._last_vehicle_s is not None \
+                and self._last_vehicle_s - self._first_vehicle_s > self.budget_s:
+            return f"{self.budget_s:g} s of vehicle time"
+        if wall_s - self._last_move_wall_s > self.stall_s:
+            return f"{self.stall_s:g} s (wall clock) without the vehicles' clock moving"
+        return None
