@@ -86,6 +86,10 @@ machine. What scatters is PX4 SIH's flight itself, most likely its estimator in 
 0.11-0.42 m and 0.18-0.57 m/s rms off the truth, which PX4's position and velocity loops and the
 law's sensing act on); that is not shown. This test holds the run to the residual measured, so
 that a change that makes it worse shows; judging on truth would need about 10 %."""
+PX4_SIH_FORMATION_RESIDUAL_M = 0.25
+"""The same run's final formation RMS, against the simulator's 0.12 m: 0.09-0.34 m over the 23 runs
+above and 0.28 m in a later one (docs/autopilots.md), so at most 0.22 m off; a bound of 0.15 m was
+exceeded by 4 of those 24 runs, PX4's own scatter and not a change."""
 
 
 def four_agent_run(tmp_path: Path, autopilot: str) -> tuple[dict, dict, float]:
@@ -111,4 +115,5 @@ def test_that_the_four_agent_run_on_px4_sih_is_within_its_measured_residual(tmp_
     result, sim, _ = four_agent_run(tmp_path, "px4")
     assert result["reached"] and result["collisions"] == []
     assert abs(result["seeking_time_s"] - sim["seeking_time_s"]) <= PX4_SIH_RESIDUAL * sim["seeking_time_s"], result["seeking_time_s"]
-    assert abs(result["formation_rms_error_m"]["final"] - sim["formation_final"]) <= 0.15, result["formation_rms_error_m"]
+    assert abs(result["formation_rms_error_m"]["final"] - sim["formation_final"]) <= PX4_SIH_FORMATION_RESIDUAL_M, \
+        result["formation_rms_error_m"]
