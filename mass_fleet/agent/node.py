@@ -48,7 +48,7 @@ from mass_fleet.mavlink.errors import MavlinkError, VehicleLost
 from mass_fleet.mavlink.vehicle import VehicleClient
 from mass_fleet.world.conductor import LOCKSTEP_LOSS_TIMEOUT_S
 from mass_fleet.world.truth import GroundTruth
-from mass_fleet.world.vehicle_clock_limit import VehicleClockLimit
+from mass_fleet.world.vehicle_clock_limit import wait_limit
 
 log = logging.getLogger("mass_fleet.agent")
 ClockMode = Literal["realtime", "lockstep"]
@@ -310,8 +310,7 @@ class AgentNode:
         before (the world stepping the vehicles while this companion warmed up) cannot time out the
         phase it is in.
         """
-        deadline = self.clock() + timeout_s
-        limit = VehicleClockLimit.at_pre_release_pace(timeout_s)
+        limit = wait_limit(self.cfg.clock, timeout_s, self.clock())
         next_step = self.clock()
         last: tuple[int | None, int] | None = None
         first_ms: int | None = None
@@ -334,7 +333,7 @@ class AgentNode:
                     machine.step(now)
                     next_step += _STEP_S
                 self._select(max(0.0, min(next_step - self.clock(), 0.05)))
-                over = f"{timeout_s:.0f} s" if now > deadline else None
+                over = limit.exceeded(now)
             if over:
                 raise AgentError(f"agent {self.i}: {machine.phase.name.lower()} did not finish within {over}")
 
@@ -376,8 +375,7 @@ class AgentNode:
         Realtime: at its start point, by a position setpoint (the bring-up's last one); lockstep: a
         zero-velocity hold stamped per step, and the simulator places it on the start at release."""
         last_answered = None
-        deadline = self.clock() + self.cfg.ready_timeout_s
-        limit = VehicleClockLimit.at_pre_release_pace(self.cfg.ready_timeout_s)
+        limit = wait_limit(self.cfg.clock, self.cfg.ready_timeout_s, self.clock())
         next_hold = self.clock()
         while True:
             self.client.poll()
@@ -390,16 +388,16 @@ class AgentNode:
                 # one hold per vehicle step (each brings new telemetry), stamped just before that
                 # step's time: it keeps offboard alive and can never pass for a law setpoint
                 p = self.client.position
-                stepped = p is not None and p.time_boot_ms != last_answered
-                if p is not None and stepped:
+                stepped = False
+                if p is not None and p.time_boot_ms != last_answered:
                     self.client.send_hold(time_boot_ms=p.time_boot_ms - 1)
-                    last_answered = p.time_boot_ms
+                    last_answered, stepped = p.time_boot_ms, True
                 over = limit.exceeded(now, None if p is None else p.time_boot_ms / 1000.0, moved=stepped)
             else:
                 if now >= next_hold:
                     self.client.send_position(self.machine.target.ned, self.machine.target.yaw_rad)
                     next_hold = now + _STEP_S
-                over = f"{self.cfg.ready_timeout_s:.0f} s" if now > deadline else None
+                over = limit.exceeded(now)
             if now - self._last_status > 1.0:
                 self._set_phase(AgentPhase.READY)
             if over:

@@ -37,7 +37,7 @@ from mass_fleet.config.models import Scenario
 from mass_fleet.errors import MassFleetError
 from mass_fleet.world.states_log import StatesLog
 from mass_fleet.world.truth import GroundTruth
-from mass_fleet.world.vehicle_clock_limit import PRE_RELEASE_SPEEDUP, VehicleClockLimit
+from mass_fleet.world.vehicle_clock_limit import PRE_RELEASE_SPEEDUP, wait_limit
 from mass_fleet.world.vehicle_control import VehicleControl, VehicleControlError
 
 log = logging.getLogger("mass_fleet.world")
@@ -167,8 +167,7 @@ class World:
         Realtime: for ``timeout_s``. Lockstep: as long as that would take at the pre-release pace,
         on the vehicles' clock (vehicle_clock_limit.py): a machine short of CPU slows the bring-up,
         it does not fail it."""
-        deadline = time.monotonic() + timeout_s
-        limit = VehicleClockLimit.at_pre_release_pace(timeout_s)
+        limit = wait_limit(self.clock, timeout_s, time.monotonic())
         next_step = time.monotonic()
         vehicle_s: float | None = None
         moved = False
@@ -180,10 +179,7 @@ class World:
                 statuses = self.watch.statuses()
                 why = "; ".join(f"agent {i}: {statuses[i].text}" for i in failed if i in statuses and statuses[i].text)
                 raise WorldError(f"agent(s) {failed} failed during bring-up" + (f" ({why})" if why else ""))
-            now = time.monotonic()
-            over = limit.exceeded(now, vehicle_s, moved) if self.clock == "lockstep" else (
-                f"{timeout_s:.0f} s" if now > deadline else None)
-            if over:
+            if over := limit.exceeded(time.monotonic(), vehicle_s, moved):
                 waiting = {i: phases.get(i, AgentPhase.STARTING).label for i in range(1, self.n + 1) if phases.get(i) != AgentPhase.READY}
                 raise WorldError(f"agents not ready after {over}: {waiting}")
             if self.clock == "lockstep":
@@ -339,8 +335,7 @@ class World:
 
         Lockstep: not before every live companion has heard the run is over (HOLD, or beyond): the
         first step's telemetry would otherwise begin one more tick in those that have not."""
-        deadline = time.monotonic() + timeout_s
-        limit = VehicleClockLimit.at_pre_release_pace(timeout_s)
+        limit = wait_limit(self.clock, timeout_s, time.monotonic())
         k = self.record.ticks
         next_step = time.monotonic()
         if self.clock == "lockstep":
@@ -362,7 +357,7 @@ class World:
                     self._publish(k, k * self.period_s, vt / 1e6, released=True, finished=True)
                 next_step = self._pace(next_step)
             else:
-                if time.monotonic() >= deadline:
+                if limit.exceeded(time.monotonic()):
                     break
                 self._publish(k, k * self.period_s, 0.0, released=True, finished=True)
                 self.watch.wait(lambda s: not s.alive_agents(), 1.0 / TICK_RATE_HZ)

@@ -1,4 +1,4 @@
-"""How long a lockstep bring-up or landing may take: counted on the vehicles' clock.
+"""How long a bring-up, a hold for release or a landing may take; in lockstep, counted on the vehicles' clock.
 
 In lockstep the world runs the vehicles' clock and every process follows it, so a machine short of
 CPU (a busy CI runner, ``nice 19``) must slow a run down and never fail it. A limit in wall seconds
@@ -10,6 +10,7 @@ only ends a wait whose vehicles' clock stopped (a world or a vehicle simulator t
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 PRE_RELEASE_SPEEDUP = 4.0
 """Lockstep, before release and after the end: the vehicles' clock runs this many times faster than
@@ -37,7 +38,7 @@ class VehicleClockLimit:
         may stall as long."""
         return cls(budget_s=wall_s * PRE_RELEASE_SPEEDUP, stall_s=wall_s)
 
-    def exceeded(self, wall_s: float, vehicle_s: float | None, moved: bool) -> str | None:
+    def exceeded(self, wall_s: float, vehicle_s: float | None = None, moved: bool = False) -> str | None:
         """What was exceeded ("480 s of vehicle time"), or None while the wait may go on.
 
         ``vehicle_s`` is the vehicles' clock now (None before it is known); ``moved`` says the
@@ -54,3 +55,21 @@ class VehicleClockLimit:
         if wall_s - self._last_move_wall_s > self.stall_s:
             return f"{self.stall_s:g} s (wall clock) without the vehicles' clock moving"
         return None
+
+
+@dataclass
+class WallClockLimit:
+    """Realtime: ``limit_s`` of the wall clock from ``start_s``; the vehicles' clock is not asked."""
+
+    limit_s: float
+    start_s: float
+
+    def exceeded(self, wall_s: float, vehicle_s: float | None = None, moved: bool = False) -> str | None:
+        """What was exceeded ("120 s"), or None while the wait may go on."""
+        return f"{self.limit_s:.0f} s" if wall_s - self.start_s > self.limit_s else None
+
+
+def wait_limit(clock: Literal["realtime", "lockstep"], wall_s: float, now_s: float) -> WallClockLimit | VehicleClockLimit:
+    """The limit of a wait given ``wall_s``, begun at ``now_s``: realtime on the wall clock, lockstep
+    on the vehicles' clock at the pre-release pace."""
+    return VehicleClockLimit.at_pre_release_pace(wall_s) if clock == "lockstep" else WallClockLimit(wall_s, now_s)

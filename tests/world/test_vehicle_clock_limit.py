@@ -11,7 +11,7 @@ from mass_fleet.comms import InMemoryBus
 from mass_fleet.config import load_scenario
 from mass_fleet.world import conductor
 from mass_fleet.world.conductor import World, WorldError
-from mass_fleet.world.vehicle_clock_limit import PRE_RELEASE_SPEEDUP, VehicleClockLimit
+from mass_fleet.world.vehicle_clock_limit import PRE_RELEASE_SPEEDUP, VehicleClockLimit, wait_limit
 
 
 def test_that_the_budget_is_vehicle_seconds_from_the_first_reading_however_slow_the_wall_clock() -> None:
@@ -37,6 +37,14 @@ def test_that_a_clock_that_stops_moving_ends_the_wait_after_the_stall_time() -> 
 def test_that_the_wall_limit_becomes_its_length_at_the_pre_release_pace() -> None:
     limit = VehicleClockLimit.at_pre_release_pace(120.0)
     assert (limit.budget_s, limit.stall_s) == (120.0 * PRE_RELEASE_SPEEDUP, 120.0)
+    lockstep = wait_limit("lockstep", 120.0, now_s=10.0)
+    assert isinstance(lockstep, VehicleClockLimit) and lockstep.budget_s == 120.0 * PRE_RELEASE_SPEEDUP
+
+
+def test_that_a_realtime_wait_is_limited_on_the_wall_clock_from_its_start() -> None:
+    limit = wait_limit("realtime", 120.0, now_s=10.0)
+    assert limit.exceeded(130.0) is None
+    assert limit.exceeded(130.5, vehicle_s=5.0, moved=True) == "120 s"
 
 
 class StarvedVehicles:
