@@ -54,6 +54,11 @@ zenoh_config_option = click.option(
          "transport; mass-fleet still sets mode, endpoints, scouting and auth, and refuses a file that "
          "sets them or turns on multicast scouting.",
 )
+speedup_option = click.option(
+    "--speedup", type=click.FloatRange(min=0.1), default=None, metavar="FACTOR",
+    help="Lockstep: fly no faster than FACTOR times real time (as ArduPilot SITL's --speedup or PX4's "
+         "PX4_SIM_SPEED_FACTOR), e.g. 1 to watch a run live in a ground station; the figures do not change "
+         "[default: as fast as the CPU allows].")
 rt_priority_option = click.option(
     "--rt-priority", type=click.IntRange(0, 99), default=0, show_default=True,
     help="Fly the realtime control loop SCHED_FIFO at this priority, as a companion computer would "
@@ -264,6 +269,7 @@ def sweep(scenario_file: Path, seeds: int, overrides: tuple[str, ...], grid_spec
 @click.option("--restart-agents", type=click.IntRange(min=0), default=0, show_default=True,
               help="Start a companion that dies in flight again, up to this many times (it re-joins the fleet).")
 @rt_priority_option
+@speedup_option
 @set_option
 @click.option("--echo", is_flag=True, help="Also print every process's log lines, prefixed with its name.")
 @click.option("--secrets", "secrets_dir", type=click.Path(path_type=Path), default=None,
@@ -273,8 +279,8 @@ def sweep(scenario_file: Path, seeds: int, overrides: tuple[str, ...], grid_spec
 @_friendly_errors
 def up(scenario_file: Path, clock: str, out_dir: Path | None, vehicles: str, sitl_binary: Path | None,
        sitl_defaults: Path | None, zenoh_router: str | None, zenoh_config: Path | None, gcs_url: str | None,
-       restart_agents: int, rt_priority: int, overrides: tuple[str, ...], echo: bool, secrets_dir: Path | None,
-       mcap: bool, record_rate: str | None) -> None:
+       restart_agents: int, rt_priority: int, speedup: float | None, overrides: tuple[str, ...], echo: bool,
+       secrets_dir: Path | None, mcap: bool, record_rate: str | None) -> None:
     """Bring the whole fleet up on this machine: vehicles, world, one companion per agent."""
     import time
 
@@ -291,11 +297,12 @@ def up(scenario_file: Path, clock: str, out_dir: Path | None, vehicles: str, sit
         gcs = None if gcs_url is None else parse_gcs_url(gcs_url)
     except ValueError as err:
         raise click.BadParameter(str(err), param_hint="--gcs") from None
+    _speedup_needs_lockstep(speedup, clock)
     scenario = load_scenario(scenario_file, overrides)
     rate_hz = record_rate_hz(record_rate, scenario.run.dt_s)  # refused before anything starts
     out_dir = out_dir or Path("runs") / f"{scenario.name}-{clock}-{time.strftime('%Y%m%d-%H%M%S')}"
     options = FleetOptions(echo=echo, vehicles=vehicles, zenoh_router=zenoh_router,  # type: ignore[arg-type]
-                           restart_agents=restart_agents, rt_priority=rt_priority, gcs=gcs,
+                           restart_agents=restart_agents, rt_priority=rt_priority, speedup=speedup, gcs=gcs,
                            sitl_binary=sitl_binary, sitl_defaults=sitl_defaults, zenoh_config=zenoh_config)
     outcome = run_fleet(scenario_file, overrides, clock, out_dir, options=options,  # type: ignore[arg-type]
                         secrets_dir=secrets_dir)
@@ -324,6 +331,12 @@ def up(scenario_file: Path, clock: str, out_dir: Path | None, vehicles: str, sit
         for line in outcome.last_lines[-10:]:
             click.echo(f"  {line}", err=True)
     sys.exit(outcome.exit_code)
+
+
+def _speedup_needs_lockstep(speedup: float | None, clock: str) -> None:
+    if speedup is not None and clock != "lockstep":
+        raise click.BadParameter("a realtime run flies at real time; --speedup is for --clock lockstep",
+                                 param_hint="--speedup")
 
 
 def _logging(level: str) -> None:
@@ -492,13 +505,14 @@ def agent(scenario_file: Path, agent_id: int, vehicle_url: str | None, zenoh_end
               help="sim-vehicles' control channel (needed for lockstep; gives the release time in realtime).")
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("."), show_default=True,
               help="Where world.json goes.")
+@speedup_option
 @set_option
 @secrets_option
 @click.option("--log-level", default="info", show_default=True)
 @_friendly_errors
 def world(scenario_file: Path, zenoh_endpoint: str, zenoh_config: Path | None, fleet: str | None, clock: str,
-          vehicles_control: str | None, out_dir: Path, overrides: tuple[str, ...], secrets_dir: Path | None,
-          log_level: str) -> None:
+          vehicles_control: str | None, out_dir: Path, speedup: float | None, overrides: tuple[str, ...],
+          secrets_dir: Path | None, log_level: str) -> None:
     """The world: ground truth, the sim clock (lockstep conductor), release and end of the run."""
     import signal
 
@@ -510,6 +524,7 @@ def world(scenario_file: Path, zenoh_endpoint: str, zenoh_config: Path | None, f
     from mass_fleet.world.vehicle_control import VehicleControl
 
     _logging(log_level)
+    _speedup_needs_lockstep(speedup, clock)
     secrets = load_secrets(secrets_dir, warn=_warn)
     tls = _client_tls(secrets, zenoh_endpoint, "world")
     client_endpoint(zenoh_endpoint, loopback_only=False, config_file=zenoh_config, tls=tls)  # a bad file stops here
@@ -525,7 +540,8 @@ def world(scenario_file: Path, zenoh_endpoint: str, zenoh_config: Path | None, f
     try:
         with ZenohBus.open(client_endpoint(zenoh_endpoint, auth, loopback_only=False, config_file=zenoh_config,
                                            tls=tls)) as bus:
-            record = run_world(scenario, bus, fleet or scenario.name, clock, control, out_dir)  # type: ignore[arg-type]
+            record = run_world(scenario, bus, fleet or scenario.name, clock, control, out_dir,  # type: ignore[arg-type]
+                               speedup=speedup)
     except WorldStopped as exc:
         click.echo(f"world: stopped by {exc}; world.json written", err=True)
         sys.exit(143)

@@ -56,6 +56,8 @@ class FleetPlan:
     """Fleet secrets (mass-fleet keygen): signed MAVLink and authenticated Zenoh; None = neither."""
     rt_priority: int = 0
     """The companions' SCHED_FIFO priority in realtime flight (0: normal scheduling)."""
+    speedup: float | None = None
+    """Lockstep: the world holds the flight to at most this many times real time; None: as fast as it goes."""
     gcs: tuple[str, int] | None = None
     """(host, port) every vehicle's GCS link sends to, as PX4 SITL sends to 14550; None: no GCS link."""
     zenoh_config: Path | None = None
@@ -165,6 +167,7 @@ class FleetCommands:
             plan.python, "-m", "mass_fleet.cli", "world", str(plan.scenario_path),
             "--fleet", plan.fleet, "--zenoh", plan.zenoh_endpoint, *_zenoh_config_args(plan), "--clock", plan.clock,
             *control, "--out", str(plan.out_dir),
+            *(["--speedup", f"{plan.speedup:g}"] if plan.speedup is not None else []),
             *_set_args(plan.overrides), *_secrets_args(plan),
         ]
 

@@ -96,6 +96,8 @@ class FleetOptions:
     """How many times a companion that dies after release is started again (it re-joins in flight)."""
     rt_priority: int = 0
     """The companions' SCHED_FIFO priority in realtime flight (``agent --rt-priority``; 0 = off)."""
+    speedup: float | None = None
+    """Lockstep: the flight no faster than this many times real time (``world --speedup``); None = as fast as it goes."""
     vehicle_loss_grace_s: float = 6.0
     """After sim-vehicles dies: how long the companions get to report the loss before the stop."""
     vehicles_nice: int | None = VEHICLES_NICE
@@ -334,7 +336,8 @@ class _FleetRun:
                                   vehicles=self.options.vehicles, external_urls=tuple(vehicles.urls or ()),
                                   stub_autopilot=vehicles.autopilot, stub_response=vehicles.response,
                                   secrets_dir=self.secrets.directory.absolute() if self.secrets else None,
-                                  rt_priority=self.options.rt_priority, gcs=self.options.gcs,
+                                  rt_priority=self.options.rt_priority, speedup=self.options.speedup,
+                                  gcs=self.options.gcs,
                                   zenoh_config=self.options.zenoh_config)
             self._write_run_json()
             if self.options.vehicles == "stubs":

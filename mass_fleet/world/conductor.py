@@ -10,7 +10,8 @@ Lockstep (``--clock lockstep``), one tick k -> k+1 of period Tc (DESIGN.md, "One
    tick k+1 for the companions.
 The world publishes a ClockTick only at release and at the end: one sample a tick fewer for every
 companion than a tick message would cost (issue 16), and the vehicles' telemetry says it anyway.
-Nothing waits on wall time but the loss timeouts, so the run is deterministic.
+Nothing waits on wall time but the loss timeouts and, with ``up --speedup``, each tick's deadline
+at that pace; neither changes what is computed, so the run is deterministic.
 
 Realtime (``--clock realtime``): the vehicles keep their own clock; the world publishes the tick
 (the flight time on the vehicles' clock) and the truth at TICK_RATE_HZ, for late joiners, the
@@ -37,7 +38,7 @@ from mass_fleet.config.models import Scenario
 from mass_fleet.errors import MassFleetError
 from mass_fleet.world.states_log import StatesLog
 from mass_fleet.world.truth import GroundTruth
-from mass_fleet.world.vehicle_clock_limit import PRE_RELEASE_SPEEDUP, wait_limit
+from mass_fleet.world.vehicle_clock_limit import PRE_RELEASE_SPEEDUP, WallPace, wait_limit
 from mass_fleet.world.vehicle_control import VehicleControl, VehicleControlError
 
 log = logging.getLogger("mass_fleet.world")
@@ -98,6 +99,8 @@ class WorldRecord:
     """sysid -> ticks whose setpoint did not arrive in time."""
     missing_agents: list[int] = field(default_factory=list)
     wall_s: float = 0.0
+    speedup: float | None = None
+    """Lockstep: the flight held to at most this many times real time (``up --speedup``); None: as fast as it goes."""
     time_per_tick_ms: dict[str, float] = field(default_factory=dict)
     """Lockstep: where the conductor's wall time went, per tick (publish, step, capture check)."""
 
@@ -168,7 +171,7 @@ class World:
         on the vehicles' clock (vehicle_clock_limit.py): a machine short of CPU slows the bring-up,
         it does not fail it."""
         limit = wait_limit(self.clock, timeout_s, time.monotonic())
-        next_step = time.monotonic()
+        pace = self._pre_release_pace()
         vehicle_s: float | None = None
         moved = False
         while True:
@@ -187,19 +190,14 @@ class World:
                 moved, vehicle_s = vt / 1e6 != vehicle_s, vt / 1e6
                 if self._publish_now():
                     self._publish(-1, -1.0, vt / 1e6, released=False)
-                next_step = self._pace(next_step)
+                time.sleep(pace.wait_s(time.monotonic()))
             else:
                 self._publish(-1, -1.0, 0.0, released=False)
                 self.watch.wait(lambda s: False, 0.1)
 
-    def _pace(self, next_step: float) -> float:
-        """Lockstep, before release and after the end: hold the vehicles' clock to PRE_RELEASE_SPEEDUP
-        times the wall clock, by deadline (the step's own work counts); returns the next deadline.
-        A step that waited long for a companion is not made up for with a burst of unpaced ones."""
-        now = time.monotonic()
-        next_step = max(next_step + self.period_s / PRE_RELEASE_SPEEDUP, now - self.period_s / PRE_RELEASE_SPEEDUP)
-        time.sleep(max(0.0, next_step - now))
-        return next_step
+    def _pre_release_pace(self) -> WallPace:
+        """Lockstep, before release and after the end: the vehicles' clock at PRE_RELEASE_SPEEDUP."""
+        return WallPace.at_speedup(self.period_s, PRE_RELEASE_SPEEDUP, time.monotonic())
 
     def _step_companions_in_offboard(self) -> int:
         """Lockstep, before release and after the end: one step of the vehicles' clock, waiting for
@@ -239,16 +237,19 @@ class World:
         c = self.field.centre(t_s)
         return math.hypot(leader.state.pos_m[0] - c[0], leader.state.pos_m[1] - c[1]) <= self.scenario.run.capture_radius_m
 
-    def run_lockstep(self, release_vehicle_time_s: float, loss_timeout_s: float) -> None:
+    def run_lockstep(self, release_vehicle_time_s: float, loss_timeout_s: float, speedup: float | None = None) -> None:
         """Tick by tick: the capture is judged on the leader's tick-k state *before* tick k is
         stepped, when no later state of it can exist (a companion begins tick k+1 as soon as the
         step's telemetry is in); a captured tick is not stepped, so no companion begins another
-        before it hears the run is over (``wind_down``), and a run ends the same way every time."""
+        before it hears the run is over (``wind_down``), and a run ends the same way every time.
+        With ``speedup`` each tick waits for its deadline at that pace too (only the wall time changes)."""
         assert self.control is not None
         sysids = list(range(1, self.n + 1))
         total = int(round(self.scenario.run.duration_s / self.period_s))
         k = 0
         t0 = time.monotonic()
+        pace = None if speedup is None else WallPace.at_speedup(self.period_s, speedup, t0)
+        self.record.speedup = speedup
         spent = {"publish": 0.0, "step": 0.0, "capture": 0.0}
         while k < total:
             t_s = k * self.period_s
@@ -274,6 +275,8 @@ class World:
             spent["capture"] += c - b
             spent["step"] += time.monotonic() - c
             self.record.time_per_tick_ms = {name: round(1e3 * v / k, 4) for name, v in spent.items()}
+            if pace is not None:
+                time.sleep(pace.wait_s(time.monotonic()))
         else:
             self.record.end_reason = "duration"
         self.record.ticks = k
@@ -337,7 +340,7 @@ class World:
         first step's telemetry would otherwise begin one more tick in those that have not."""
         limit = wait_limit(self.clock, timeout_s, time.monotonic())
         k = self.record.ticks
-        next_step = time.monotonic()
+        pace = self._pre_release_pace()
         if self.clock == "lockstep":
             def heard(w: SupervisorEndpoint) -> bool:
                 phases = self._phases()
@@ -355,7 +358,7 @@ class World:
                     break
                 if self._publish_now():
                     self._publish(k, k * self.period_s, vt / 1e6, released=True, finished=True)
-                next_step = self._pace(next_step)
+                time.sleep(pace.wait_s(time.monotonic()))
             else:
                 if limit.exceeded(time.monotonic()):
                     break
@@ -370,7 +373,8 @@ def spawn_to_start(scenario: Scenario) -> list[tuple[float, float]]:
 
 
 def run_world(scenario: Scenario, bus: Bus, fleet: str, clock: Clock, control: VehicleControl | None, out_dir: Path,
-              ready_timeout_s: float = 120.0, loss_timeout_s: float = LOCKSTEP_LOSS_TIMEOUT_S) -> WorldRecord:
+              ready_timeout_s: float = 120.0, loss_timeout_s: float = LOCKSTEP_LOSS_TIMEOUT_S,
+              speedup: float | None = None) -> WorldRecord:
     out_dir.mkdir(parents=True, exist_ok=True)
     states = StatesLog(out_dir / "states.csv", scenario.fleet.agent_count) if control is None else None
     world = World(scenario, bus, fleet, clock, control, states)
@@ -380,7 +384,7 @@ def run_world(scenario: Scenario, bus: Bus, fleet: str, clock: Clock, control: V
         release = world.release(spawn_to_start(scenario))
         log.info("released at vehicle time %.3f s", release)
         if clock == "lockstep":
-            world.run_lockstep(release, loss_timeout_s)
+            world.run_lockstep(release, loss_timeout_s, speedup)
         else:
             world.run_realtime(release)
         log.info("run over (%s) at t = %.2f s after %d ticks%s", world.record.end_reason, world.record.end_t_s, world.record.ticks,

@@ -1,4 +1,8 @@
-"""How long a bring-up, a hold for release or a landing may take; in lockstep, counted on the vehicles' clock.
+"""How long a bring-up, a hold for release or a landing may take, and how fast the vehicles' clock may run.
+
+In lockstep the vehicles' clock runs as fast as the CPU lets it, held to a pace against the wall
+clock only where something needs one (:class:`WallPace`): the bring-up and landing, whose companions
+run on their wall clock, and a flight the user asked to watch at a chosen speed (``up --speedup``).
 
 In lockstep the world runs the vehicles' clock and every process follows it, so a machine short of
 CPU (a busy CI runner, ``nice 19``) must slow a run down and never fail it. A limit in wall seconds
@@ -73,3 +77,23 @@ def wait_limit(clock: Literal["realtime", "lockstep"], wall_s: float, now_s: flo
     """The limit of a wait given ``wall_s``, begun at ``now_s``: realtime on the wall clock, lockstep
     on the vehicles' clock at the pre-release pace."""
     return VehicleClockLimit.at_pre_release_pace(wall_s) if clock == "lockstep" else WallClockLimit(wall_s, now_s)
+
+
+@dataclass
+class WallPace:
+    """Holds a stepped clock to at most one step per ``step_s`` of the wall clock, by deadline from
+    ``deadline_s``: a step's own work counts, and a step that took long is not made up for with a
+    burst of unpaced ones. A pure step: the caller reads the wall clock and does the waiting."""
+
+    step_s: float
+    deadline_s: float
+
+    @classmethod
+    def at_speedup(cls, period_s: float, speedup: float, start_s: float) -> WallPace:
+        """Steps of ``period_s`` of the vehicles' clock at ``speedup`` times the wall clock, from ``start_s``."""
+        return cls(step_s=period_s / speedup, deadline_s=start_s)
+
+    def wait_s(self, now_s: float) -> float:
+        """Wall seconds to wait, from ``now_s``, before the next step."""
+        self.deadline_s = max(self.deadline_s + self.step_s, now_s - self.step_s)
+        return max(0.0, self.deadline_s - now_s)

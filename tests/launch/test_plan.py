@@ -113,3 +113,10 @@ def test_that_a_ground_station_url_must_name_one_address_to_send_to(url: str, wh
     with pytest.raises(ValueError, match=why):
         parse_gcs_url(url)
     assert parse_gcs_url("udpout://127.0.0.1:24550") == ("127.0.0.1", 24550)
+
+
+def test_that_a_lockstep_speedup_reaches_the_world_and_only_when_asked() -> None:
+    assert "--speedup" not in FleetCommands().world(_plan(), None)
+    argv = FleetCommands().world(_plan(speedup=1.5), None)
+    assert argv[argv.index("--speedup") + 1] == "1.5"
+    assert "--speedup" not in FleetCommands().agent(_plan(speedup=1.5), 1)

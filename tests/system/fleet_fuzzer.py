@@ -13,6 +13,7 @@ import math
 import random
 import socket
 import threading
+import time
 import traceback
 from collections import Counter
 from pathlib import Path
@@ -57,6 +58,8 @@ class FleetFuzzer:
         self.mavlink_frames = 0
         self.done_at_tick: int | None = None
         """The leader's tick when the last payload had been published."""
+        self.busy_s = 0.0
+        """Wall seconds the attack spent sending (its waits for the leader's ticks left out)."""
         self.error: str | None = None
         self.stop = threading.Event()
         """Set when the run is over: the attack gives up at its next wait."""
@@ -102,6 +105,7 @@ class FleetFuzzer:
                 while sum(n for (t, _, _), n in self.sent.items() if t in COMPANION_TARGETS) < self.payloads:
                     if not self._leader_at(watch, tick):
                         raise TimeoutError(f"the leader stopped before tick {tick}")
+                    began = time.monotonic()
                     for _ in range(per_tick):
                         with self._lock:
                             h = gen.draw()
@@ -112,6 +116,7 @@ class FleetFuzzer:
                             oversized = mav.send(i)
                             self.datagrams[i] += 1
                             self.oversized_datagrams[i] += oversized
+                    self.busy_s += time.monotonic() - began
                     tick += 1
             finally:
                 self.mavlink_frames = mav.frames_sent

@@ -55,11 +55,16 @@ DONE_MARGIN_TICKS = 50
 
 FLEET_NICE = 10
 """Both fleets fly at this CPU niceness; the attacker and the Zenoh router (this process) at the
-test's. A lockstep fleet runs as fast as its CPU lets it, and the attacker paces itself on the
-fleet's ticks: at one priority, on a loaded machine, the fleet won the race and ended before the
-last payloads were sent; with the router niced too, payloads the attacker had sent were still in
-the router's queues when the companions logged their counters. Lockstep figures do not depend on
-CPU, so the niceness changes nothing the test compares."""
+test's: with the router niced too, payloads the attacker had sent were still in the router's queues
+when the companions logged their counters. Lockstep figures do not depend on CPU, so the niceness
+changes nothing the test compares."""
+ATTACKED_SPEEDUP = 0.5
+"""The attacked fleet flies at half real time (``up --speedup``), not as fast as its CPU lets it. The
+attacker paces itself on the fleet's ticks and must be done DONE_MARGIN_TICKS before the end;
+unpaced, the fleet won that race on a loaded machine (a CI run: the attacker done at the last tick,
+872 of 872, where a quiet machine had it done by tick 630). On a quiet machine the attack needs
+about 7 s of sending; at half speed it has 24 s for its 600 ticks and 32 s before the margin, and
+the figures are the same at any speed."""
 
 
 @pytest.fixture
@@ -71,9 +76,10 @@ def router() -> Iterator[str]:
 
 def fly(out: Path, router: str, fuzzer: FleetFuzzer | None = None) -> dict:
     """One lockstep `mass-fleet up` of the small fleet through ``router``, with ``fuzzer``
-    attacking it from a thread; its result.json."""
+    attacking it from a thread (the fleet then at ATTACKED_SPEEDUP); its result.json."""
+    pace = [] if fuzzer is None else ["--speedup", f"{ATTACKED_SPEEDUP:g}"]
     try:
-        done = up(SCENARIO, out, "lockstep", "--no-mcap", "--zenoh-router", router, on_start=fuzzer,
+        done = up(SCENARIO, out, "lockstep", "--no-mcap", "--zenoh-router", router, *pace, on_start=fuzzer,
                   nice=FLEET_NICE)
     finally:
         if fuzzer is not None:
@@ -135,7 +141,8 @@ def test_that_a_fleet_under_hostile_network_input_flies_exactly_as_without(tmp_p
         assert counters(tmp_path / "clean", i, "mavlink")["rx_foreign_address"] == 0
     print(f"\nsent by target {dict(by_target)}; by class and reason {sorted(fuzzer.sent.items())}; "
           f"skipped forgeries {dict(fuzzer.skipped)}; MAVLink datagrams {dict(fuzzer.datagrams)} "
-          f"({fuzzer.mavlink_frames} frames); done at leader tick {fuzzer.done_at_tick} of {result['ticks']}")
+          f"({fuzzer.mavlink_frames} frames); done at leader tick {fuzzer.done_at_tick} of {result['ticks']}, "
+          f"{fuzzer.busy_s:.1f} s of sending")
     for i in agents:
         print(f"agent {i}: bus {dict(counters(tmp_path / 'attacked', i, 'bus'))} "
               f"(clean {dict(counters(tmp_path / 'clean', i, 'bus'))}); "
