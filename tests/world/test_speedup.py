@@ -52,10 +52,10 @@ def fake_wall(monkeypatch: pytest.MonkeyPatch) -> types.SimpleNamespace:
     """The conductor's wall clock, moved only by its own waits."""
     wall = types.SimpleNamespace(t_s=1000.0)
 
-    def sleep(s: float) -> None:
+    def wait_out(s: float) -> None:
         wall.t_s += s
 
-    monkeypatch.setattr(conductor, "time", types.SimpleNamespace(monotonic=lambda: wall.t_s, sleep=sleep,
+    monkeypatch.setattr(conductor, "time", types.SimpleNamespace(monotonic=lambda: wall.t_s, sleep=wait_out,
                                                                  time=lambda: wall.t_s))
     return wall
 
