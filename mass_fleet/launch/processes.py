@@ -10,6 +10,8 @@ only the supervisor, which then stops the children in order, and the whole group
 
 The runner is an async context manager: leaving it, by return, exception or cancellation, stops
 every child still running. :meth:`ProcessRunner.kill_all_now` is the synchronous last resort.
+With a :class:`~mass_fleet.launch.warm_start.WarmStarter`, a child started ``warm=True`` is forked
+from it when it takes the command (same pipe, session and signals), else started as always.
 """
 
 from __future__ import annotations
@@ -27,10 +29,13 @@ from pathlib import Path
 from typing import IO, Any
 
 from mass_fleet.launch.errors import ChildExited, LaunchError, ReadinessTimeout
+from mass_fleet.launch.warm_start import WarmProcess, WarmStarter
 
 EchoSink = Callable[[str, str], None]
 """``echo(name, line)``: where echoed child output goes (the line has no trailing newline)."""
 
+_STREAM_LIMIT = 1 << 20
+"""The longest line a child's output is read in (a longer one is read in pieces)."""
 _HEAD_LINES = 2000
 """Lines kept from the start of each child's output, searched by :meth:`Child.wait_for_line`."""
 
@@ -54,20 +59,22 @@ class ChildRecord:
     """True if the supervisor signalled the child while it was still running."""
     killed: bool = False
     """True if SIGTERM was not enough and SIGKILL was sent."""
+    warm: bool = False
+    """True if forked from the warm starter (launch/warm_start.py) rather than exec'd."""
 
     def to_json(self) -> dict[str, Any]:
         return {
             "name": self.name, "role": self.role, "agent_id": self.agent_id, "pid": self.pid,
             "argv": self.argv, "exit_code": self.exit_code, "started_s": self.started_s,
             "ended_s": self.ended_s, "log": self.log, "stopped_by_supervisor": self.stopped_by_supervisor,
-            "killed": self.killed,
+            "killed": self.killed, "warm": self.warm,
         }
 
 
 class Child:
     """One running child; created by :meth:`ProcessRunner.start`."""
 
-    def __init__(self, record: ChildRecord, process: asyncio.subprocess.Process, log_file: IO[bytes],
+    def __init__(self, record: ChildRecord, process: asyncio.subprocess.Process | WarmProcess, log_file: IO[bytes],
                  echo: EchoSink | None, tail_lines: int, t0: float) -> None:
         self.record = record
         self.process = process
@@ -179,8 +186,9 @@ class ProcessRunner:
 
     def __init__(self, log_dir: str | Path, *, echo: EchoSink | None = None, tail_lines: int = 40,
                  env: dict[str, str] | None = None, cwd: str | Path | None = None,
-                 t0: float | None = None) -> None:
+                 t0: float | None = None, warm: WarmStarter | None = None) -> None:
         self.log_dir = Path(log_dir)
+        self.warm = warm
         self.echo = echo
         self.tail_lines = tail_lines
         self.env = env
@@ -196,25 +204,31 @@ class ProcessRunner:
         return [child.record for child in self.children]
 
     async def start(self, name: str, role: str, argv: Sequence[str], *, agent_id: int | None = None,
-                    env: dict[str, str] | None = None, cwd: str | Path | None = None) -> Child:
-        """Spawn ``argv`` as child ``name`` (a file-name-safe string, unique in this runner)."""
+                    env: dict[str, str] | None = None, cwd: str | Path | None = None, warm: bool = False) -> Child:
+        """Spawn ``argv`` as child ``name`` (a file-name-safe string, unique in this runner); with
+        ``warm``, forked from the runner's warm starter if it takes the command."""
         if not re.fullmatch(r"[A-Za-z0-9_.-]+", name) or any(c.name == name for c in self.children):
             raise LaunchError(f"child name {name!r} must be unique and file-name safe")
         self.log_dir.mkdir(parents=True, exist_ok=True)
         log_path = self.log_dir / f"{name}.log"
         record = ChildRecord(name=name, role=role, argv=list(argv), log=str(log_path), agent_id=agent_id)
         log_file = open(log_path, "ab")  # noqa: SIM115 - closed by Child once the output ends
+        child_env = {**os.environ, **(self.env or {}), **(env or {}), "PYTHONUNBUFFERED": "1"}
+        child_cwd = cwd if cwd is not None else self.cwd
         try:
-            process = await asyncio.create_subprocess_exec(
-                *argv, stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE,
-                stderr=asyncio.subprocess.STDOUT, start_new_session=True, limit=1 << 20,
-                env={**os.environ, **(self.env or {}), **(env or {}), "PYTHONUNBUFFERED": "1"},
-                cwd=cwd if cwd is not None else self.cwd,
-            )
+            process: asyncio.subprocess.Process | WarmProcess | None = None
+            if warm and self.warm is not None:
+                process = await self.warm.spawn(argv, child_env, child_cwd, limit=_STREAM_LIMIT)
+            if process is None:
+                process = await asyncio.create_subprocess_exec(
+                    *argv, stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE,
+                    stderr=asyncio.subprocess.STDOUT, start_new_session=True, limit=_STREAM_LIMIT,
+                    env=child_env, cwd=child_cwd)
         except OSError as exc:
             log_file.close()
             raise LaunchError(f"{name}: cannot start {argv[0]!r}: {exc}") from exc
         record.pid = process.pid
+        record.warm = isinstance(process, WarmProcess)
         record.started_s = round(time.monotonic() - self.t0, 3)
         child = Child(record, process, log_file, self.echo, self.tail_lines, self.t0)
         self.children.append(child)
@@ -271,6 +285,9 @@ class ProcessRunner:
         except BaseException:
             self.kill_all_now()
             raise
+        finally:
+            if self.warm is not None:
+                await self.warm.close()
 
 
 def _signal_group(pid: int, sig: int) -> None:

@@ -48,6 +48,7 @@ from mass_fleet.launch.ports import new_fleet_id, reserve_instances, reserve_udp
 from mass_fleet.launch.processes import Child, ChildRecord, ProcessRunner
 from mass_fleet.launch.progress import FleetView, plain_line, render_table
 from mass_fleet.launch.run_record import RunRecord, agent_log_facts, now_iso, write_run_record
+from mass_fleet.launch.warm_start import WarmStarter
 from mass_fleet.report.provenance import run_provenance
 from mass_fleet.terminal import Console, make_console, rich_available
 
@@ -62,6 +63,8 @@ _log = logging.getLogger(__name__)
 READY_RE = r"^ready\b"
 """sim-vehicles' last startup line."""
 CONTROL_RE = r"^control (?P<host>[0-9.]+):(?P<port>\d+)\s*$"
+WARM_START_ENV = "MASS_FLEET_WARM_START"
+"""``0`` starts every companion by exec, as a companion computer does (launch/warm_start.py)."""
 STOP_ORDER = (("agent", "world"), ("sim-vehicles", "sitl"))
 """Stop companions and world together first, then the vehicles (which then flush their logs)."""
 
@@ -272,6 +275,8 @@ class _FleetRun:
         self.interrupted = asyncio.Event()
         self.signal_name: str | None = None
         self.runner = ProcessRunner(out_dir / "logs", echo=self._echo if options.echo else None, t0=self.t0)
+        self.warm: WarmStarter | None = None
+        """The companions' warm starter, from bring-up to shutdown (unless MASS_FLEET_WARM_START=0)."""
         self.bus: ZenohBus | None = None
         self.view: FleetView | None = None
         self.live: Any = None
@@ -340,6 +345,10 @@ class _FleetRun:
                                   gcs=self.options.gcs,
                                   zenoh_config=self.options.zenoh_config)
             self._write_run_json()
+            if os.environ.get(WARM_START_ENV, "1") != "0":  # its imports overlap the vehicles' and the world's
+                (self.out_dir / "logs").mkdir(parents=True, exist_ok=True)
+                self.warm = self.runner.warm = WarmStarter(self.plan.python, log_path=self.out_dir / "logs" / "warm-start.log")
+                await self.warm.open()
             if self.options.vehicles == "stubs":
                 sim = await self._start("sim-vehicles", "sim-vehicles", self.commands.sim_vehicles(self.plan))
                 self._prioritise(sim.name, sim.pid)
@@ -425,8 +434,8 @@ class _FleetRun:
         return out
 
     async def _start(self, name: str, role: str, argv: list[str], agent_id: int | None = None) -> Child:
-        child = await self.runner.start(name, role, argv, agent_id=agent_id)
-        _log.info("started %s pid %d: %s", name, child.pid, " ".join(argv))
+        child = await self.runner.start(name, role, argv, agent_id=agent_id, warm=role == "agent")
+        _log.info("started %s pid %d%s: %s", name, child.pid, " (forked warm)" if child.record.warm else "", " ".join(argv))
         self._news.append(ProcessStarted(name, role, agent_id))
         self._write_run_json()
         return child
@@ -523,6 +532,8 @@ class _FleetRun:
         try:
             await self.runner.stop_all(self.options.grace_s, STOP_ORDER)
         finally:
+            if self.warm is not None:
+                await self.warm.close()
             if self.view is not None:
                 self.view.close()
             if self.bus is not None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -20,13 +21,15 @@ UP_TIMEOUT_S = 600
 
 
 def up(scenario: Path, out: Path, clock: str, *extra: str, on_start=None, nice: int = 0,
-       on_process=None) -> subprocess.CompletedProcess[str]:
+       on_process=None, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     """Run `mass-fleet up` to its end; ``on_start(out)`` in a thread beside it, ``nice`` its CPU
-    niceness (its processes inherit it), ``on_process(popen)`` told the process once started."""
+    niceness (its processes inherit it), ``on_process(popen)`` told the process once started,
+    ``env`` added to its environment."""
     command = [sys.executable, "-m", "mass_fleet", "up", str(scenario), "--clock", clock, "--out", str(out), *extra]
     if nice:
         command = [shutil.which("nice") or "nice", "-n", str(nice), *command]
-    proc = subprocess.Popen(command, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(command, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, **(env or {})})
     if on_process is not None:
         on_process(proc)
     watcher = None

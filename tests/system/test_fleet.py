@@ -119,6 +119,7 @@ def test_that_lockstep_up_gives_the_simulators_figures(canonical_runs, name):
     assert run["outcome"] == "completed"
     assert {p["role"] for p in run["processes"]} >= {"agent", "world", "sim-vehicles"}
     assert all(p["exit_code"] == 0 for p in run["processes"] if p["role"] in ("agent", "world"))
+    assert all(p["warm"] for p in run["processes"] if p["role"] == "agent")  # forked (launch/warm_start.py)
     if observer is not None:
         # the neighbour data really travelled over Zenoh: an outside subscriber saw every agent's state
         assert observer.error is None, observer.error
@@ -136,12 +137,17 @@ def test_that_lockstep_up_gives_the_simulators_figures(canonical_runs, name):
 def test_that_lockstep_runs_are_deterministic(tmp_path):
     from concurrent.futures import ThreadPoolExecutor
 
-    # given the same scenario flown twice at the same time (so on a differently loaded machine)
+    # given the same scenario flown twice at the same time (so on a differently loaded machine),
+    # once with its companions forked from the warm starter and once exec'd (launch/warm_start.py)
     args = ("--set", "run.duration_s=3")
+    warm = {"a": "1", "b": "0"}
     with ThreadPoolExecutor(TWO_AT_ONCE) as pool:
-        done = list(pool.map(lambda run: up(SCENARIOS / "shrink_move_vapf.yaml", tmp_path / run, "lockstep", *args),
-                             ("a", "b")))
+        done = list(pool.map(lambda run: up(SCENARIOS / "shrink_move_vapf.yaml", tmp_path / run, "lockstep", *args,
+                                            env={"MASS_FLEET_WARM_START": warm[run]}), ("a", "b")))
     assert [d.returncode for d in done] == [0, 0], [d.stderr[-2000:] for d in done]
+    forked = {run: {p["warm"] for p in json.loads((tmp_path / run / "run.json").read_text())["processes"]
+                    if p["role"] == "agent"} for run in ("a", "b")}
+    assert forked == {"a": {True}, "b": {False}}
     # then both wrote the same bytes
     assert (tmp_path / "a" / "result.json").read_bytes() == (tmp_path / "b" / "result.json").read_bytes()
     for name in ("trajectory.csv", "trajectory_wide.csv", "run.mcap"):
