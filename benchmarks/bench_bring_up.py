@@ -96,7 +96,7 @@ def main() -> None:
     for label, key in rows:
         ratio = warm[key] / exec_[key] if exec_[key] else float("nan")
         print(f"  {label:34s} {exec_[key]:16.2f} {warm[key]:12.2f} {ratio:7.2f}")
-    print(f"  companions forked warm: {warm['forked']:.0f} (baseline {exec_['forked']:.0f})")
+    print(f"  processes forked warm (companions and the world): {warm['forked']:.0f} (baseline {exec_['forked']:.0f})")
 
 
 if __name__ == "__main__":

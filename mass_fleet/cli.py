@@ -514,6 +514,9 @@ def world(scenario_file: Path, zenoh_endpoint: str, zenoh_config: Path | None, f
           vehicles_control: str | None, out_dir: Path, speedup: float | None, overrides: tuple[str, ...],
           secrets_dir: Path | None, log_level: str) -> None:
     """The world: ground truth, the sim clock (lockstep conductor), release and end of the run."""
+    # its kernels (the truth at 10 Hz, the capture) run as plain Python, as a companion's do: numba
+    # was 100 of the world's 168 MiB and a quarter of a second of its start (core/jit.py)
+    os.environ.setdefault("MASS_FLEET_JIT", "0")
     import signal
 
     from mass_fleet.comms.zenoh_bus import ZenohBus

@@ -434,7 +434,7 @@ class _FleetRun:
         return out
 
     async def _start(self, name: str, role: str, argv: list[str], agent_id: int | None = None) -> Child:
-        child = await self.runner.start(name, role, argv, agent_id=agent_id, warm=role == "agent")
+        child = await self.runner.start(name, role, argv, agent_id=agent_id, warm=role in ("agent", "world"))
         _log.info("started %s pid %d%s: %s", name, child.pid, " (forked warm)" if child.record.warm else "", " ".join(argv))
         self._news.append(ProcessStarted(name, role, agent_id))
         self._write_run_json()

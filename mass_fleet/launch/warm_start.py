@@ -7,8 +7,9 @@ flies, 17 s for hex_19. ``up`` therefore starts one *warm starter* first, which 
 and then forks each companion from itself, as Android's zygote and CPython's ``forkserver`` do. A
 forked companion is still its own process, in its own session, with its own stdout pipe, its own
 environment and working directory, and its own command line in ``ps`` (setproctitle); only the
-import is shared. On a companion computer there is one agent and nothing to share, so
-``mass-fleet agent`` started by hand is unchanged.
+import is shared. The world (``mass-fleet world``) is forked the same way. On a companion
+computer there is one agent and nothing to share, so ``mass-fleet agent`` started by hand is
+unchanged.
 
 What must hold for a fork to be the same process as an exec (the starter refuses the rest, and the
 caller then starts the command the ordinary way):
@@ -52,10 +53,12 @@ IMPORT_TIME_ENV = ("MASS_FLEET_JIT", "MAVLINK20", "MAVLINK_DIALECT", "PYTHONPATH
 """Environment read when the warm modules are imported (or by the interpreter at its start): a
 child must see the values the starter imported them under."""
 WARM_MODULES = ("mass_fleet.cli", "mass_fleet.agent.node", "mass_fleet.comms.zenoh_config",
-                "mass_fleet.config.loader", "mass_fleet.security")
-"""What ``mass-fleet agent`` imports before it flies, but Zenoh's extension (see the module docstring)."""
+                "mass_fleet.config.loader", "mass_fleet.security", "mass_fleet.world.conductor",
+                "mass_fleet.world.vehicle_control")
+"""What ``mass-fleet agent`` and ``mass-fleet world`` import before they fly, but Zenoh's extension
+(see the module docstring)."""
 STARTER_ENV = {"MASS_FLEET_JIT": "0", "OPENBLAS_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
-"""The starter's own environment on top of the caller's: the JIT off as the agent command sets it,
+"""The starter's own environment on top of the caller's: the JIT off as the agent and world commands set it,
 BLAS without a thread pool to fork, unbuffered output as every child of the runner has."""
 _STARTER_MAIN = "from mass_fleet.launch.warm_start import main; main()"
 """Not ``-m``: the package imports this module before runpy could run it as ``__main__``."""
@@ -228,7 +231,7 @@ class WarmStarter:
     died): the caller then starts the command the ordinary way. Use as ``async with``.
     """
 
-    def __init__(self, python: str = sys.executable, subcommands: Sequence[str] = ("agent",),
+    def __init__(self, python: str = sys.executable, subcommands: Sequence[str] = ("agent", "world"),
                  log_path: str | os.PathLike[str] | None = None) -> None:
         self.python = python
         self.subcommands = tuple(subcommands)

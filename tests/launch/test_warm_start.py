@@ -81,7 +81,7 @@ def test_that_a_forked_router_runs_zenoh_in_its_own_session_and_cwd_and_dies_by_
 
 @pytest.mark.parametrize(("argv", "env"), [
     (["/usr/bin/python3", "-m", "mass_fleet.cli", "agent", "x.yaml"], {}),
-    ([*CLI, "world", "x.yaml"], {}),
+    ([*CLI, "sim", "x.yaml"], {}),
     ([sys.executable, "-m", "sim_vehicles", "--count", "1"], {}),
     ([*CLI, "agent", "x.yaml"], {"MASS_FLEET_JIT": "1"}),
     ([*CLI, "agent", "x.yaml"], {"MAVLINK_DIALECT": "ardupilotmega"}),
