@@ -153,6 +153,12 @@ def _ends_a_line(path: Path) -> bool:
         return fh.read(1) == b"\n"
 
 
+_ROW = "%.6f,%d,%s,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%d"
+"""The fixed columns of a row. ``%`` formatting, not f-strings: ``f"{x:.6f}"`` of a numpy float
+goes through numpy's ``__format__`` at 7 times the cost of a float's (the row's six numpy values
+were most of the record's time); ``%.6f`` reads the double directly and writes the same digits."""
+
+
 class TickLog:
     def __init__(self, path: Path, neighbours: Sequence[int]) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -169,10 +175,11 @@ class TickLog:
         """One tick; ``ages_s`` in the header's neighbour order (None: no sample yet)."""
         if self._file is None:
             return
-        ages = ",".join("" if a is None else f"{a:.6f}" for a in ages_s)
-        self._file.write(
-            f"{t_s:.6f},{tick},{phase},{pos[0]:.6f},{pos[1]:.6f},{vel[0]:.6f},{vel[1]:.6f},{accel[0]:.6f},{accel[1]:.6f},"
-            f"{velocity_setpoint[0]:.6f},{velocity_setpoint[1]:.6f},{scale:.6f},{used}" + ("," + ages if ages_s else "") + "\n")
+        row = _ROW % (t_s, tick, phase, pos[0], pos[1], vel[0], vel[1], accel[0], accel[1],
+                      velocity_setpoint[0], velocity_setpoint[1], scale, used)
+        if ages_s:
+            row += "," + ",".join("" if a is None else "%.6f" % a for a in ages_s)
+        self._file.write(row + "\n")
         if time.monotonic() - self._flushed >= FLUSH_EVERY_S:
             self._file.flush()
             self._flushed = time.monotonic()

@@ -52,6 +52,11 @@ IMPORT_TIME_ENV = ("MASS_FLEET_JIT", "MAVLINK20", "MAVLINK_DIALECT", "PYTHONPATH
                    "PYTHONOPTIMIZE", "PYTHONDONTWRITEBYTECODE", "NUMBA_DISABLE_JIT")
 """Environment read when the warm modules are imported (or by the interpreter at its start): a
 child must see the values the starter imported them under."""
+IMPORT_DEFAULTS = {"MASS_FLEET_JIT": "0", "MAVLINK20": "1", "MAVLINK_DIALECT": "all"}
+"""What an unset variable of :data:`IMPORT_TIME_ENV` amounts to: ``mass-fleet agent`` and ``world``
+set the JIT off, our MAVLink link sets MAVLINK20 before pymavlink is imported, and pymavlink picks
+the ``all`` dialect. The last two also land in the environment of whichever process imports
+pymavlink first, so a caller that did only after starting the starter still matches it."""
 WARM_MODULES = ("mass_fleet.cli", "mass_fleet.agent.node", "mass_fleet.comms.zenoh_config",
                 "mass_fleet.config.loader", "mass_fleet.security", "mass_fleet.world.conductor",
                 "mass_fleet.world.vehicle_control")
@@ -279,8 +284,7 @@ class WarmStarter:
         """True if a fork of the starter is this command in this environment (module docstring)."""
         return (not self._gone and self._sock is not None and len(argv) > 3 and argv[0] == self.python
                 and list(argv[1:3]) == ["-m", "mass_fleet.cli"] and argv[3] in self.subcommands
-                and all(env.get(name) == self.env.get(name) for name in IMPORT_TIME_ENV if name != "MASS_FLEET_JIT")
-                and env.get("MASS_FLEET_JIT", "0") == "0")
+                and all(_effective(env, name) == _effective(self.env, name) for name in IMPORT_TIME_ENV))
 
     async def spawn(self, argv: Sequence[str], env: Mapping[str, str], cwd: str | os.PathLike[str] | None,
                     limit: int) -> WarmProcess | None:
@@ -385,6 +389,10 @@ class WarmStarter:
 
     async def __aexit__(self, *exc: object) -> None:
         await self.close()
+
+
+def _effective(env: Mapping[str, str], name: str) -> str | None:
+    return env.get(name, IMPORT_DEFAULTS.get(name))
 
 
 async def _watch_orphan(child: WarmProcess) -> None:

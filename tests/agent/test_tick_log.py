@@ -39,3 +39,18 @@ def test_that_each_tick_is_a_row_and_a_restarted_companion_appends_to_its_predec
     assert ticks.neighbours_used.tolist() == [1, 2, 2] and ticks.scale.tolist() == [1.0, 0.9, 0.8]
     assert math.isnan(ticks.neighbour_ages_s[3][0]) and ticks.neighbour_ages_s[3][1:].tolist() == [0.01, 0.0]
     assert ticks.until(0.02).t_s.tolist() == [0.0, 0.01]
+
+
+def test_that_numpy_values_are_written_as_the_digits_of_their_doubles(tmp_path: Path) -> None:
+    """The node passes numpy arrays and scalars: each value is ``.6f`` of its double, whatever its type."""
+    import numpy as np
+
+    values = [1.2345675, -0.0, float(np.float32(0.1)), 3.0, 1e300, -5e-7, math.inf, math.nan, 0.25]
+    pos, vel, accel = np.array(values[0:2]), np.array(values[2:4], dtype=np.float32), np.array(values[4:6])
+    log = TickLog(tmp_path / "t.csv", [4, 5])
+    log.record(np.float64(12.5), 7, "run", pos, vel, accel, (np.float64(values[6]), values[7]), np.float64(values[8]),
+               2, [np.float64(0.0125), None])
+    log.close()
+    expected = ",".join([f"{12.5:.6f}", "7", "run", *(f"{float(v):.6f}" for v in (*pos, *vel, *accel, *values[6:9])),
+                         "2", f"{0.0125:.6f}", ""])
+    assert (tmp_path / "t.csv").read_text().splitlines()[1] == expected

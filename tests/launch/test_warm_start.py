@@ -85,14 +85,28 @@ def test_that_a_forked_router_runs_zenoh_in_its_own_session_and_cwd_and_dies_by_
     ([sys.executable, "-m", "sim_vehicles", "--count", "1"], {}),
     ([*CLI, "agent", "x.yaml"], {"MASS_FLEET_JIT": "1"}),
     ([*CLI, "agent", "x.yaml"], {"MAVLINK_DIALECT": "ardupilotmega"}),
+    ([*CLI, "agent", "x.yaml"], {"MAVLINK_DIALECT": "common"}),
     ([*CLI, "agent", "x.yaml"], {"PYTHONHASHSEED": "7"}),
-], ids=["another interpreter", "another subcommand", "another module", "jit on", "another dialect", "hash seed"])
+], ids=["another interpreter", "another subcommand", "another module", "jit on", "another dialect", "common dialect",
+     "hash seed"])
 def test_that_a_command_a_fork_would_not_reproduce_is_declined(argv: list[str], env: dict[str, str]) -> None:
     starter = WarmStarter()
     starter._sock = object()  # type: ignore[assignment]  # as if open: takes() is a pure rule
     base = {k: v for k, v in starter.env.items() if k not in ("MASS_FLEET_JIT", "MAVLINK_DIALECT", "PYTHONHASHSEED")}
     assert starter.takes([*CLI, "agent", "x.yaml"], base)
     assert not starter.takes(argv, {**base, **env})
+
+
+@pytest.mark.parametrize("imported", [{}, {"MAVLINK20": "1", "MAVLINK_DIALECT": "all"}], ids=["unset", "set by pymavlink"])
+def test_that_what_importing_pymavlink_sets_in_the_environment_does_not_decline_a_command(imported: dict) -> None:
+    """pymavlink writes its defaults into the environment of whoever imports it first (the test
+    process, in a whole suite; up, some time during a run): set or unset, they are the same import."""
+    starter = WarmStarter()
+    starter._sock = object()  # type: ignore[assignment]
+    clean = {k: v for k, v in starter.env.items() if k not in ("MAVLINK20", "MAVLINK_DIALECT", "MASS_FLEET_JIT")}
+    starter.env = {**clean, **imported}
+    assert starter.takes([*CLI, "agent", "x.yaml"], clean)
+    assert starter.takes([*CLI, "agent", "x.yaml"], {**clean, "MAVLINK20": "1", "MAVLINK_DIALECT": "all"})
 
 
 def test_that_the_runner_starts_the_ordinary_way_once_the_starter_is_gone(tmp_path: Path) -> None:
