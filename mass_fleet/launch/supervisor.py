@@ -64,7 +64,8 @@ READY_RE = r"^ready\b"
 """sim-vehicles' last startup line."""
 CONTROL_RE = r"^control (?P<host>[0-9.]+):(?P<port>\d+)\s*$"
 WARM_START_ENV = "MASS_FLEET_WARM_START"
-"""``0`` starts every companion by exec, as a companion computer does (launch/warm_start.py)."""
+"""``0`` execs every companion and the world, as a companion computer does, instead of forking
+them from the warm starter (launch/warm_start.py)."""
 STOP_ORDER = (("agent", "world"), ("sim-vehicles", "sitl"))
 """Stop companions and world together first, then the vehicles (which then flush their logs)."""
 
@@ -276,7 +277,8 @@ class _FleetRun:
         self.signal_name: str | None = None
         self.runner = ProcessRunner(out_dir / "logs", echo=self._echo if options.echo else None, t0=self.t0)
         self.warm: WarmStarter | None = None
-        """The companions' warm starter, from bring-up to shutdown (unless MASS_FLEET_WARM_START=0)."""
+        """The companions' and the world's warm starter, from bring-up to shutdown (unless
+        MASS_FLEET_WARM_START=0)."""
         self.bus: ZenohBus | None = None
         self.view: FleetView | None = None
         self.live: Any = None
@@ -347,7 +349,8 @@ class _FleetRun:
             self._write_run_json()
             if os.environ.get(WARM_START_ENV, "1") != "0":  # its imports overlap the vehicles' and the world's
                 (self.out_dir / "logs").mkdir(parents=True, exist_ok=True)
-                self.warm = self.runner.warm = WarmStarter(self.plan.python, log_path=self.out_dir / "logs" / "warm-start.log")
+                self.warm = WarmStarter(self.plan.python, log_path=self.out_dir / "logs" / "warm-start.log")
+                self.runner.warm = self.warm
                 await self.warm.open()
             if self.options.vehicles == "stubs":
                 sim = await self._start("sim-vehicles", "sim-vehicles", self.commands.sim_vehicles(self.plan))

@@ -161,7 +161,7 @@ def _child(request: dict[str, Any], stdout_fd: int, close_fds: list[int], sel: s
         except SystemExit as exc:
             code = _exit_code(exc.code)
         except KeyboardInterrupt:
-            code = 128 + signal.SIGINT
+            code = -signal.SIGINT  # the interpreter dies by the signal, after its cleanup (below)
         except BaseException:  # noqa: BLE001 - printed, as the interpreter would
             traceback.print_exc()
             code = 1
@@ -176,6 +176,9 @@ def _child(request: dict[str, Any], stdout_fd: int, close_fds: list[int], sel: s
         for stream in (sys.stdout, sys.stderr):
             with contextlib.suppress(Exception):
                 stream.flush()
+        if code == -signal.SIGINT:
+            signal.signal(signal.SIGINT, signal.SIG_DFL)
+            os.kill(os.getpid(), signal.SIGINT)
         os._exit(code)
 
 
@@ -270,7 +273,7 @@ class WarmStarter:
             ours.close()
             self._gone = True
             self.gone.set()
-            _log.warning("warm starter not started (%s): companions start the ordinary way", exc)
+            _log.warning("warm starter not started (%s): every command starts the ordinary way", exc)
             return
         finally:
             theirs.close()

@@ -127,3 +127,24 @@ def test_that_the_runner_starts_the_ordinary_way_once_the_starter_is_gone(tmp_pa
     first_warm, second_warm, code, log = asyncio.run(main())
     assert first_warm and not second_warm
     assert code == 0 and "A Zenoh router for a fleet" in log
+
+
+def test_that_a_child_of_a_starter_that_died_is_still_seen_to_exit(tmp_path: Path) -> None:
+    """Its exit code went with the starter (255 says unknown), but the runner still hears it end."""
+    argv = [*CLI, "router", "--listen", free_tcp_endpoint()]
+
+    async def main() -> int:
+        async with WarmStarter(subcommands=("router",), log_path=tmp_path / "starter.log") as starter:
+            child = await starter.spawn(argv, dict(os.environ), None, LIMIT)
+            assert child is not None and starter._process is not None
+            async with asyncio.timeout(30):
+                await child.stdout.readline()  # listening
+            starter._process.kill()
+            async with asyncio.timeout(30):
+                await starter.gone.wait()
+            assert child.returncode is None  # still running, now nobody's child but init's
+            os.kill(child.pid, signal.SIGTERM)
+            async with asyncio.timeout(30):
+                return await child.wait()
+
+    assert asyncio.run(main()) == 255
