@@ -55,6 +55,22 @@ def give_priority(pid: int, nice: int = VEHICLES_NICE, proc: Path = Path("/proc"
         os.setpriority(os.PRIO_PROCESS, pid, nice)
     except OSError as exc:
         return PriorityResult(pid, nice, applied=False, autogroup=False, error=f"setpriority: {exc.strerror}")
+    return _set_autogroup(pid, nice, proc)
+
+
+def pass_on_niceness(pid: int, nice: int | None = None, proc: Path = Path("/proc")) -> PriorityResult | None:
+    """Give child ``pid``, a session leader, this process's nice value (or ``nice``) for its
+    autogroup too; None when that is 0. Never raises.
+
+    A child inherits its parent's nice value, but a new session is a new autogroup, at nice 0, and
+    between autogroups only the group's value counts: ``nice -n 19 mass-fleet up`` flew every
+    companion at full weight against the rest of the machine, as the test suite's "nice 19"
+    background fleets did beside its realtime ones."""
+    nice = os.getpriority(os.PRIO_PROCESS, 0) if nice is None else nice
+    return None if nice == 0 else _set_autogroup(pid, nice, proc)
+
+
+def _set_autogroup(pid: int, nice: int, proc: Path) -> PriorityResult:
     group = proc / str(pid) / "autogroup"
     if not group.exists():
         return PriorityResult(pid, nice, applied=True, autogroup=False)

@@ -6,7 +6,9 @@ with a ``[name]`` prefix; a caller can wait for a line matching a pattern with a
 pipe is read as lines arrive, nothing sleeps); stopping sends SIGTERM, then SIGKILL after a grace
 period. Each child runs in its own session (process group), so a Ctrl-C on the terminal reaches
 only the supervisor, which then stops the children in order, and the whole group of a child
-(grandchildren included) is signalled and swept.
+(grandchildren included) is signalled and swept. A session is also the kernel's unit of CPU share
+(autogroup scheduling), so a niced runner gives each child's session its nice value
+(launch/priority.py's ``pass_on_niceness``).
 
 The runner is an async context manager: leaving it, by return, exception or cancellation, stops
 every child still running. :meth:`ProcessRunner.kill_all_now` is the synchronous last resort.
@@ -19,6 +21,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+import logging
 import os
 import re
 import signal
@@ -29,11 +32,13 @@ from pathlib import Path
 from typing import IO, Any
 
 from mass_fleet.launch.errors import ChildExited, LaunchError, ReadinessTimeout
+from mass_fleet.launch.priority import pass_on_niceness
 from mass_fleet.launch.warm_start import WarmProcess, WarmStarter
 
 EchoSink = Callable[[str, str], None]
 """``echo(name, line)``: where echoed child output goes (the line has no trailing newline)."""
 
+_log = logging.getLogger(__name__)
 _STREAM_LIMIT = 1 << 20
 """The longest line a child's output is read in (a longer one is read in pieces)."""
 _HEAD_LINES = 2000
@@ -229,6 +234,10 @@ class ProcessRunner:
             raise LaunchError(f"{name}: cannot start {argv[0]!r}: {exc}") from exc
         record.pid = process.pid
         record.warm = isinstance(process, WarmProcess)
+        passed = None if record.warm else pass_on_niceness(process.pid)  # a fork does it itself, after its setsid
+        if passed is not None and passed.error is not None:
+            _log.warning("%s: its session kept the CPU share of nice 0, not this process's nice %d (%s)",
+                         name, passed.nice, passed.error)
         record.started_s = round(time.monotonic() - self.t0, 3)
         child = Child(record, process, log_file, self.echo, self.tail_lines, self.t0)
         self.children.append(child)

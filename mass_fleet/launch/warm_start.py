@@ -46,6 +46,8 @@ import traceback
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from mass_fleet.launch.priority import pass_on_niceness
+
 _log = logging.getLogger(__name__)
 
 IMPORT_TIME_ENV = ("MASS_FLEET_JIT", "MAVLINK20", "MAVLINK_DIALECT", "PYTHONPATH", "PYTHONHASHSEED",
@@ -146,6 +148,10 @@ def _child(request: dict[str, Any], stdout_fd: int, close_fds: list[int], sel: s
         os.dup2(stdout_fd, 2)
         os.close(devnull)
         os.close(stdout_fd)
+        passed = pass_on_niceness(os.getpid())  # the new session's CPU share, as the runner gives an exec'd child
+        if passed is not None and passed.error is not None:
+            print(f"warm start: this session kept the CPU share of nice 0, not nice {passed.nice} ({passed.error})",
+                  file=sys.stderr)
         argv: list[str] = request["argv"]
         _set_title(argv)  # before the environment changes: setproctitle writes over its first copy
         if request.get("cwd"):
