@@ -18,6 +18,7 @@ from conversation import compare, converse
 from mass_fleet.mavlink.vehicle import VehicleClient
 from mavlink_ports import free_udp_port
 from sitl_helpers import running_sitl
+from stub_process import Stub
 
 pytestmark = pytest.mark.slow
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
@@ -48,13 +49,14 @@ def _recorded(autopilot: str) -> dict:
     return json.loads(RECORDED[autopilot].read_text())
 
 
+@pytest.mark.background  # a conversation on the wall clock: tests/background_tests.py
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
-def test_that_the_stub_converses_like_the_real_autopilot(start_stub, autopilot) -> None:  # noqa: ANN001
+def test_that_the_stub_converses_like_the_real_autopilot(autopilot: str) -> None:
     port = free_udp_port()
     client = VehicleClient(f"udpin://127.0.0.1:{port}")
-    start_stub(port, "--start", "0,0", *STUB_ARGS[autopilot])
     try:
-        stub = converse(client)
+        with Stub.single(port, "--start", "0,0", *STUB_ARGS[autopilot]):
+            stub = converse(client)
     finally:
         client.close()
     differences = compare(stub, _recorded(autopilot))

@@ -15,21 +15,44 @@ import pytest
 
 from helpers import REPO, SCENARIOS
 from mass_fleet.config import load_scenario
+from mass_fleet.launch.priority import pass_on_niceness
 from mass_fleet.sim.simulator import simulate
 
 UP_TIMEOUT_S = 600
 
+_flying: set[subprocess.Popen[str]] = set()
+_flying_lock = threading.Lock()
+_session_over = False
+
+
+def stop_all() -> None:
+    """End every `up` still running (``up`` stops its fleet on SIGTERM) and start no more: the
+    session's teardown, for runs in background threads (background_tests.py, background_fleets.py)."""
+    global _session_over
+    with _flying_lock:
+        _session_over = True
+        for proc in _flying:
+            if proc.poll() is None:
+                proc.terminate()
+
 
 def up(scenario: Path, out: Path, clock: str, *extra: str, on_start=None, nice: int = 0,
        on_process=None, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
-    """Run `mass-fleet up` to its end; ``on_start(out)`` in a thread beside it, ``nice`` its CPU
-    niceness (its processes inherit it), ``on_process(popen)`` told the process once started,
-    ``env`` added to its environment."""
+    """Run `mass-fleet up` to its end, in a session of its own (the kernel's unit of CPU share, so
+    that a busy test process beside it takes none of its share); ``on_start(out)`` in a thread
+    beside it, ``nice`` its CPU niceness (its processes inherit it), ``on_process(popen)`` told the
+    process once started, ``env`` added to its environment."""
     command = [sys.executable, "-m", "mass_fleet", "up", str(scenario), "--clock", clock, "--out", str(out), *extra]
     if nice:
         command = [shutil.which("nice") or "nice", "-n", str(nice), *command]
-    proc = subprocess.Popen(command, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, **(env or {})})
+    with _flying_lock:
+        if _session_over:
+            pytest.fail("the test session is ending: no more fleets")
+        proc = subprocess.Popen(command, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                env={**os.environ, **(env or {})}, start_new_session=True)
+        _flying.add(proc)
+    if nice:  # a session of its own is a CPU share of its own (autogroup), at nice 0 unless given this
+        pass_on_niceness(proc.pid, nice)
     if on_process is not None:
         on_process(proc)
     watcher = None
@@ -42,6 +65,9 @@ def up(scenario: Path, out: Path, clock: str, *extra: str, on_start=None, nice: 
         proc.terminate()
         stdout, stderr = proc.communicate(timeout=30)
         pytest.fail(f"mass-fleet up did not finish in {UP_TIMEOUT_S} s:\n{stdout[-2000:]}\n{stderr[-2000:]}")
+    finally:
+        with _flying_lock:
+            _flying.discard(proc)
     if watcher is not None:
         watcher.join(30)
     return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)

@@ -167,6 +167,7 @@ simulator's. At 50 Hz they miss none and land within 0.2 %. The law is planar, s
 10 only saves the suite 15 s of climbing and landing in real time."""
 
 
+@pytest.mark.background  # a realtime flight: tests/background_tests.py
 def test_that_realtime_up_reaches_the_source_within_the_realtime_tolerance(tmp_path):
     seen: dict[str, float] = {}
     # the vehicle simulator frozen for 0.3 s just before the capture, as a loaded machine starves

@@ -52,6 +52,7 @@ def _assert_run_data_kept(out: Path, tlogs: int) -> None:
     assert all(t.stat().st_size > 0 for t in (out / "tlogs").glob("*.tlog"))
 
 
+@pytest.mark.background  # a realtime flight: tests/background_tests.py
 def test_that_a_companion_killed_in_flight_fails_safe_and_rejoins_when_restarted(tmp_path):
     out = tmp_path / "run"
     seen: dict[str, float] = {}
@@ -159,6 +160,7 @@ class Router:
             stop_process(self.proc)
 
 
+@pytest.mark.background  # a realtime flight: tests/background_tests.py
 def test_that_agents_reconnect_after_a_zenoh_router_restart(tmp_path):
     router = Router(free_tcp_endpoint(), tmp_path / "router.log")
     router.start()
@@ -196,6 +198,7 @@ def test_that_agents_reconnect_after_a_zenoh_router_restart(tmp_path):
           f"after the restart; seeking {result['seeking_time_s']} s")
 
 
+@pytest.mark.background  # a realtime flight: tests/background_tests.py
 def test_that_losing_the_leader_for_good_ends_the_run_at_once_with_a_result(tmp_path):
     out = tmp_path / "run"
     seen: dict[str, float] = {}
@@ -213,6 +216,7 @@ def test_that_losing_the_leader_for_good_ends_the_run_at_once_with_a_result(tmp_
     print(f"FIGURES leader lost: run ended after {result['duration_s']} s of flight")
 
 
+@pytest.mark.background  # a realtime flight: tests/background_tests.py
 def test_that_a_vehicle_simulator_crash_is_reported_and_the_run_ends_with_a_result(tmp_path):
     out = tmp_path / "run"
     seen: dict[str, float] = {}
