@@ -15,7 +15,11 @@ own, CPU counted by the kernel for the whole process (its Zenoh threads included
 - ``endpoint``: our :class:`~mass_fleet.comms.endpoints.AgentEndpoint` over
   :class:`~mass_fleet.comms.zenoh_bus.ZenohBus`, decoding and checking every sample and waiting as
   the companion does (ZenohBus keeps the thread states);
-- ``endpoint-unkept``: the endpoint with that keeping switched off, as it was before.
+- ``endpoint-unkept``: the endpoint with that keeping switched off, as it was before;
+- ``fifo``: no Python on Zenoh's threads at all: each key's samples queue in a Zenoh FIFO channel
+  (``zenoh.handlers.FifoChannel``) and the waiting thread takes them with a blocking ``recv()``
+  per key, then puts. What a companion would pay if it drained its neighbours' channels instead of
+  being called back (it would also need a timeout, which ``recv()`` does not have).
 
 Both receive the same encoded bytes from this process (a router and a client session on a free
 127.0.0.1 port, multicast scouting off), one round in flight at a time. It prints the CPU per
@@ -54,7 +58,7 @@ PERIOD_S = 0.01
 
 
 EXCHANGES = ("states", "tick+truth+states")
-MODES = ("bare", "bare-kept", "endpoint-unkept", "endpoint")
+MODES = ("bare", "bare-kept", "endpoint-unkept", "endpoint", "fifo")
 
 
 def round_payloads(n: int, neighbours: int, exchange: str) -> list[tuple[str, bytes]]:
@@ -113,6 +117,26 @@ def subscribe_bare(session: zenoh.Session, keys: list[str], keep: bool) -> Calla
     return run
 
 
+def subscribe_fifo(session: zenoh.Session, keys: list[str]) -> Callable[[int, int], float]:
+    """A FIFO channel per key, drained by the waiting thread; one put per complete round."""
+    subs = [session.declare_subscriber(k, zenoh.handlers.FifoChannel(64)) for k in keys]
+    reply = session.declare_publisher(FleetKeys(FLEET).state(ME), express=True,
+                                      congestion_control=zenoh.CongestionControl.BLOCK)
+    payload = wire.encode_state(state(ME, 0))
+
+    def run(rounds: int, warmup: int) -> float:
+        start = 0.0
+        for n in range(rounds + warmup):
+            if n == warmup:
+                start = time.process_time()
+            for sub in subs:
+                sub.recv()
+            reply.put(payload)
+        return time.process_time() - start
+
+    return run
+
+
 def subscribe_endpoint(session: zenoh.Session, neighbours: int, exchange: str, keep: bool) -> Callable[[int, int], float]:
     """The companion's own endpoint: wait for every neighbour's tick-n state (and tick n and its truth)."""
     from mass_fleet.comms import zenoh_bus
@@ -150,7 +174,7 @@ def run_subscriber(mode: str, connect: str, neighbours: int, rounds: int, warmup
         keys = [k for k, _ in round_payloads(0, neighbours, exchange)]
         keep = not mode.endswith("-unkept") and mode != "bare"
         run = subscribe_bare(session, keys, keep) if mode.startswith("bare") else \
-            subscribe_endpoint(session, neighbours, exchange, keep)
+            subscribe_fifo(session, keys) if mode == "fifo" else subscribe_endpoint(session, neighbours, exchange, keep)
         hello_ack = session.declare_publisher(HELLO_ACK)
         session.declare_subscriber(HELLO, zenoh.handlers.Callback(lambda _s: hello_ack.put(b"1"), indirect=False))
         print(json.dumps({"cpu_s": run(rounds, warmup)}), flush=True)
@@ -166,7 +190,8 @@ has 2 threads; ``rx1`` gives it one; ``rx-on-app`` hands rx work to the app pool
 (Handing tx or acc to app as well deadlocked the session at its first rounds.)"""
 
 OPTIONS = (("bare", "default"), ("bare-kept", "default"), ("bare-kept", "rx1"), ("bare-kept", "rx-on-app"),
-           ("endpoint-unkept", "default"), ("endpoint", "default"), ("endpoint", "rx1"), ("endpoint", "rx-on-app"))
+           ("endpoint-unkept", "default"), ("endpoint", "default"), ("endpoint", "rx1"), ("endpoint", "rx-on-app"),
+           ("fifo", "default"), ("fifo", "rx-on-app"))
 """(subscriber, runtime) pairs measured, in this order, each ``--repeats`` times interleaved."""
 
 
