@@ -5,9 +5,9 @@ its script, and both mostly wait: the processes they start sleep between ticks w
 the rest of the suite on one core. So a test marked ``background`` is called, one at a time in
 collection order, on a thread of its own as soon as collection ends, and its place in the suite
 waits for its outcome and reports it: its assertions, traceback and printed figures are the
-test's, as if it ran there. One at a time: two realtime fleets side by side would starve each
-other's ticks. A test whose point is a load of its own making stays in the foreground (the fleet
-next to CPU hogs), and so does one whose work runs in this process or in its session, which is
+test's, as if it ran there. One at a time, so that the suite's realtime fleets never share the
+cores with each other. A test whose point is a load of its own making stays in the foreground
+(the fleet next to CPU hogs), and so does one whose work runs in this process or in its session, which is
 the kernel's unit of CPU share (autogroup scheduling): the fuzzing attacker and the router it
 attacks through, the lossy relay and the vehicles behind it (moved here, that test once lost a
 vehicle to its offboard failsafe in the bring-up). ``up`` itself runs in a session of its own
