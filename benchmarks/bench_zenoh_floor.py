@@ -84,6 +84,25 @@ HELLO, HELLO_ACK = f"mass/{FLEET}/bench/hello", f"mass/{FLEET}/bench/hello_ack"
 """Declared after the measured subscriptions: once the driver hears back, the router has them all."""
 
 
+def _rounds(session: zenoh.Session, wait_round: Callable[[int], None]) -> Callable[[int, int], float]:
+    """``run(rounds, warmup)``: per round, ``wait_round(n)`` until round n's samples are in, then one
+    put of our state; returns the CPU seconds of the rounds after the warm-up."""
+    reply = session.declare_publisher(FleetKeys(FLEET).state(ME), express=True,
+                                      congestion_control=zenoh.CongestionControl.BLOCK)
+    payload = wire.encode_state(state(ME, 0))
+
+    def run(rounds: int, warmup: int) -> float:
+        start = 0.0
+        for n in range(rounds + warmup):
+            if n == warmup:
+                start = time.process_time()
+            wait_round(n)
+            reply.put(payload)
+        return time.process_time() - start
+
+    return run
+
+
 def subscribe_bare(session: zenoh.Session, keys: list[str], keep: bool) -> Callable[[int, int], float]:
     """Raw callbacks that only count samples; one put per complete round."""
     from mass_fleet.comms.thread_state import keep_thread_state
@@ -99,42 +118,24 @@ def subscribe_bare(session: zenoh.Session, keys: list[str], keep: bool) -> Calla
             cond.notify()
 
     subs = [session.declare_subscriber(k, zenoh.handlers.Callback(on_sample, indirect=False)) for k in keys]
-    reply = session.declare_publisher(FleetKeys(FLEET).state(ME), express=True,
-                                      congestion_control=zenoh.CongestionControl.BLOCK)
-    payload = wire.encode_state(state(ME, 0))
 
-    def run(rounds: int, warmup: int) -> float:
-        start = 0.0
-        for n in range(rounds + warmup):
-            if n == warmup:
-                start = time.process_time()
-            with cond:
-                if not cond.wait_for(lambda n=n: seen[0] >= len(subs) * (n + 1), 10.0):
-                    sys.exit(f"bare: round {n} incomplete after 10 s")
-            reply.put(payload)
-        return time.process_time() - start
+    def wait_round(n: int) -> None:
+        with cond:
+            if not cond.wait_for(lambda: seen[0] >= len(subs) * (n + 1), 10.0):
+                sys.exit(f"bare: round {n} incomplete after 10 s")
 
-    return run
+    return _rounds(session, wait_round)
 
 
 def subscribe_fifo(session: zenoh.Session, keys: list[str]) -> Callable[[int, int], float]:
     """A FIFO channel per key, drained by the waiting thread; one put per complete round."""
     subs = [session.declare_subscriber(k, zenoh.handlers.FifoChannel(64)) for k in keys]
-    reply = session.declare_publisher(FleetKeys(FLEET).state(ME), express=True,
-                                      congestion_control=zenoh.CongestionControl.BLOCK)
-    payload = wire.encode_state(state(ME, 0))
 
-    def run(rounds: int, warmup: int) -> float:
-        start = 0.0
-        for n in range(rounds + warmup):
-            if n == warmup:
-                start = time.process_time()
-            for sub in subs:
-                sub.recv()
-            reply.put(payload)
-        return time.process_time() - start
+    def wait_round(_n: int) -> None:
+        for sub in subs:
+            sub.recv()
 
-    return run
+    return _rounds(session, wait_round)
 
 
 def subscribe_endpoint(session: zenoh.Session, neighbours: int, exchange: str, keep: bool) -> Callable[[int, int], float]:
