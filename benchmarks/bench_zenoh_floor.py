@@ -18,8 +18,9 @@ own, CPU counted by the kernel for the whole process (its Zenoh threads included
 - ``endpoint-unkept``: the endpoint with that keeping switched off, as it was before;
 - ``fifo``: no Python on Zenoh's threads at all: each key's samples queue in a Zenoh FIFO channel
   (``zenoh.handlers.FifoChannel``) and the waiting thread takes them with a blocking ``recv()``
-  per key, then puts. What a companion would pay if it drained its neighbours' channels instead of
-  being called back (it would also need a timeout, which ``recv()`` does not have).
+  per key, then puts: the floor under draining queues (no decoding, no timeout);
+- ``endpoint-queued``: our endpoint with ``queued_states`` (what a companion runs): the states
+  wait in FIFO channels and the barrier takes and decodes them on the waiting thread.
 
 Both receive the same encoded bytes from this process (a router and a client session on a free
 127.0.0.1 port, multicast scouting off), one round in flight at a time. It prints the CPU per
@@ -58,7 +59,7 @@ PERIOD_S = 0.01
 
 
 EXCHANGES = ("states", "tick+truth+states")
-MODES = ("bare", "bare-kept", "endpoint-unkept", "endpoint", "fifo")
+MODES = ("bare", "bare-kept", "endpoint-unkept", "endpoint", "fifo", "endpoint-queued")
 
 
 def round_payloads(n: int, neighbours: int, exchange: str) -> list[tuple[str, bytes]]:
@@ -138,7 +139,8 @@ def subscribe_fifo(session: zenoh.Session, keys: list[str]) -> Callable[[int, in
     return _rounds(session, wait_round)
 
 
-def subscribe_endpoint(session: zenoh.Session, neighbours: int, exchange: str, keep: bool) -> Callable[[int, int], float]:
+def subscribe_endpoint(session: zenoh.Session, neighbours: int, exchange: str, keep: bool,
+                       queued: bool) -> Callable[[int, int], float]:
     """The companion's own endpoint: wait for every neighbour's tick-n state (and tick n and its truth)."""
     from mass_fleet.comms import zenoh_bus
     from mass_fleet.comms.zenoh_bus import ZenohBus
@@ -148,7 +150,7 @@ def subscribe_endpoint(session: zenoh.Session, neighbours: int, exchange: str, k
 
     clock = exchange != "states"
     endpoint = ZenohBus(session, owns_session=False).agent_endpoint(FLEET, ME, range(2, neighbours + 2), hook_on_states=False,
-                                                                    truth=clock)
+                                                                    truth=clock, queued_states=queued)
 
     def truth_of(n: int) -> bool:
         return not clock or endpoint.wait(
@@ -175,7 +177,8 @@ def run_subscriber(mode: str, connect: str, neighbours: int, rounds: int, warmup
         keys = [k for k, _ in round_payloads(0, neighbours, exchange)]
         keep = not mode.endswith("-unkept") and mode != "bare"
         run = subscribe_bare(session, keys, keep) if mode.startswith("bare") else \
-            subscribe_fifo(session, keys) if mode == "fifo" else subscribe_endpoint(session, neighbours, exchange, keep)
+            subscribe_fifo(session, keys) if mode == "fifo" else \
+            subscribe_endpoint(session, neighbours, exchange, keep, queued=mode == "endpoint-queued")
         hello_ack = session.declare_publisher(HELLO_ACK)
         session.declare_subscriber(HELLO, zenoh.handlers.Callback(lambda _s: hello_ack.put(b"1"), indirect=False))
         print(json.dumps({"cpu_s": run(rounds, warmup)}), flush=True)
@@ -192,8 +195,11 @@ has 2 threads; ``rx1`` gives it one; ``rx-on-app`` hands rx work to the app pool
 
 OPTIONS = (("bare", "default"), ("bare-kept", "default"), ("bare-kept", "rx1"), ("bare-kept", "rx-on-app"),
            ("endpoint-unkept", "default"), ("endpoint", "default"), ("endpoint", "rx1"), ("endpoint", "rx-on-app"),
-           ("fifo", "default"), ("fifo", "rx-on-app"))
+           ("fifo", "default"), ("fifo", "rx-on-app"), ("endpoint-queued", "rx-on-app"))
 """(subscriber, runtime) pairs measured, in this order, each ``--repeats`` times interleaved."""
+BASELINE = ("bare", "default")
+COMPANION = ("endpoint-queued", "rx-on-app")
+"""What a companion runs (``mass-fleet agent`` hands rx to app: zenoh_config.ONE_LINK_RUNTIME)."""
 
 
 def drive(mode: str, runtime: str, connect: str, session: zenoh.Session, neighbours: int, rounds: int, warmup: int,
@@ -251,6 +257,8 @@ def main() -> None:
     ap.add_argument("--rate-hz", type=float, default=100.0, help="lockstep control rate for that bound (static.yaml)")
     ap.add_argument("--exchange", choices=EXCHANGES, default="states",
                     help="states (what a companion receives now) or tick+truth+states (before 955100d)")
+    ap.add_argument("--only", metavar="MODE,...", help="measure only these subscribers (and bare, the baseline, and "
+                                                       "endpoint-queued, the companion's)")
     ap.add_argument("--subscriber", choices=MODES, help=argparse.SUPPRESS)
     ap.add_argument("--connect", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -260,27 +268,31 @@ def main() -> None:
     listen = free_tcp_endpoint()
     router = open_session(ZenohEndpoint(mode="router", listen=(listen,)))
     session = open_session(client_endpoint(listen))
-    runs: dict[tuple[str, str], list[tuple[float, float]]] = {option: [] for option in OPTIONS}
+    only = None if args.only is None else set(args.only.split(","))
+    if only is not None and not only <= set(MODES):
+        sys.exit(f"--only: unknown subscriber {sorted(only - set(MODES))}; choose from {', '.join(MODES)}")
+    options = [o for o in OPTIONS if only is None or o[0] in only or o in (BASELINE, COMPANION)]
+    runs: dict[tuple[str, str], list[tuple[float, float]]] = {option: [] for option in options}
     try:
         for _ in range(args.repeats):
-            for mode, runtime in OPTIONS:
+            for mode, runtime in options:
                 runs[(mode, runtime)].append(drive(mode, runtime, listen, session, args.neighbours, args.rounds,
                                                    args.warmup, args.exchange))
-        hex_us = drive("endpoint", "rx1", listen, session, 6, args.rounds, args.warmup, "states")[0]  # a hex fleet's inner agent
+        hex_us = drive("endpoint-queued", "rx-on-app", listen, session, 6, args.rounds, args.warmup, "states")[0]  # a hex fleet's inner agent
     finally:
         session.close()  # type: ignore[no-untyped-call]
         router.close()  # type: ignore[no-untyped-call]
     cores = os.cpu_count() or 1
     median = {option: (statistics.median(c for c, _ in r), statistics.median(w for _, w in r)) for option, r in runs.items()}
-    baseline = median[("bare", "default")][0]
+    baseline = median[BASELINE][0]
     print(f"one lockstep exchange ({args.exchange}: {args.neighbours} neighbour states in, one state out), {args.rounds} rounds, "
           f"median of {args.repeats}, {cores} cores; ratios against bare/default in this run")
     for (mode, runtime), (cpu_us, rate) in median.items():
         print(f"  {mode:16s} {runtime:10s} {cpu_us:6.0f} us of CPU per round  ({cpu_us / baseline:4.2f}x)   {rate:6.0f} rounds/s")
-    print(f"  endpoint, rx1, 6 neighbour states: {hex_us:5.0f} us of CPU per round")
-    best_us = median[("endpoint", "rx1")][0]
-    rtf = cores / (args.agents * args.rate_hz * best_us * 1e-6)
-    print(f"our endpoint (rx1) exchange alone, with every core to the companions and nothing else to do, bounds:\n"
+    print(f"  endpoint-queued, rx-on-app, 6 neighbour states: {hex_us:5.0f} us of CPU per round")
+    ours_us = median[COMPANION][0]
+    rtf = cores / (args.agents * args.rate_hz * ours_us * 1e-6)
+    print(f"the companion's exchange (endpoint-queued, rx-on-app) alone, with every core to the companions and nothing else to do, bounds:\n"
           f"  {args.agents} companions at {args.rate_hz:g} Hz in lockstep to a real-time factor of {rtf:.1f}\n"
           f"  a realtime fleet of 6-neighbour companions at 50 Hz to {cores / (50 * hex_us * 1e-6):.0f} of them")
 

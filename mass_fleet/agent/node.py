@@ -219,14 +219,17 @@ class AgentNode:
                                         scenario.source.range_beacon, scenario.fleet.sensing_range_m)
         self.wakeup = _Wakeup()
         leader = None if self.i == 1 or 1 in self.slots else 1
-        # the loop sleeps on the wake-up pipe only for ticks; neighbour states are waited for on the
-        # bus's condition, so they need not wake it
+        # the loop sleeps on the wake-up pipe only for ticks and liveliness. In lockstep the
+        # neighbour states wait in queues until this thread takes them (comms/endpoints.py), so no
+        # Python runs on the bus's threads for them; a realtime companion judges a state's age from
+        # its arrival, so it keeps them as they come, on the bus's threads, waking nobody
         # neighbour states no real agent could send are dropped (comms/plausibility.py): faster
         # than the scenario's speed limit, and, in realtime, ahead of the fleet's flight time
         limits = PlausibilityLimits(max_speed_m_s=scenario.fleet.limits.speed_max_m_s,
                                     max_time_lead_s=None if config.clock == "lockstep" else 1.0)
         self.bus = bus.agent_endpoint(fleet, self.i, self.slots, leader_id=leader, clock=clock, on_update=self.wakeup.poke,
-                                      hook_on_states=False, truth=False, plausibility=limits)
+                                      hook_on_states=False, truth=False, plausibility=limits,
+                                      queued_states=config.clock == "lockstep")
         self.truth = GroundTruth(scenario)
         self.tick_log = TickLog(config.ticks_log, self.slots) if config.ticks_log is not None else None
         self.client = vehicle if vehicle is not None else VehicleClient(
@@ -294,6 +297,7 @@ class AgentNode:
         for key, _ in self.selector.select(timeout_s):
             if key.fd == self.wakeup.r:
                 self.wakeup.drain()
+        self.bus.drain()  # lockstep: the neighbour states that came meanwhile, so that no queue fills
 
     def _on_status(self, status: Status) -> None:
         self._set_phase(BUS_PHASE[status.phase], status.text if status.retry else "")

@@ -48,11 +48,12 @@ class Bus(Transport):
         hook_on_states: bool = True,
         truth: bool = True,
         plausibility: PlausibilityLimits | None = None,
+        queued_states: bool = False,
     ) -> AgentEndpoint:
         """Endpoint of agent ``agent_id`` receiving only ``neighbours`` (and ``leader_id``)."""
         return AgentEndpoint(
             self, fleet, agent_id, neighbours, leader_id=leader_id, clock=clock, on_update=on_update,
-            hook_on_states=hook_on_states, truth=truth, plausibility=plausibility,
+            hook_on_states=hook_on_states, truth=truth, plausibility=plausibility, queued_states=queued_states,
         )
 
     def world_endpoint(self, fleet: str) -> WorldEndpoint:

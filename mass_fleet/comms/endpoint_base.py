@@ -33,7 +33,10 @@ class Received:
 
     state: AgentState
     received_at_s: float
-    """Receiver's clock (monotonic) when the sample was accepted; not comparable across hosts."""
+    """Receiver's clock (monotonic) when the sample was accepted; not comparable across hosts. A
+    queued state (``queued_states``) is accepted when the reading thread takes it, so its age
+    from this is not its age since arrival: what only lockstep companions, which judge a state by
+    its tick, use."""
 
     def age_s(self, now_s: float) -> float:
         """Seconds since arrival on the receiver's clock."""
@@ -122,6 +125,9 @@ class _Endpoint:
                 self._waiters -= 1
             return not self._closed and ready()
 
+    def _before_undeclare(self) -> None:
+        """Closing, after ``closed`` is set: what a role must do before its handles go."""
+
     def close(self) -> None:
         """Undeclare every subscription and token; idempotent, never raises."""
         with self._cond:
@@ -130,6 +136,7 @@ class _Endpoint:
             self._closed = True
             handles, self._handles = self._handles, []
             self._cond.notify_all()
+        self._before_undeclare()
         # Undeclare outside the lock: a transport may wait for an in-flight callback that needs it.
         for handle in reversed(handles):
             try:

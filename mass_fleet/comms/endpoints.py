@@ -6,6 +6,13 @@ for the in-memory hub). Each endpoint guards its tables with one ``threading.Con
 optional ``on_update`` hook *outside* the lock. ``on_update`` must be cheap and thread-safe, e.g.
 ``lambda: loop.call_soon_threadsafe(event.set)``; it must never touch asyncio objects directly.
 
+An agent endpoint with ``queued_states`` takes its neighbours' states differently: each state key
+is a :meth:`~mass_fleet.comms.transport.Transport.subscribe_queued` queue, and the thread that
+reads (:meth:`AgentEndpoint.snapshot`, :meth:`~AgentEndpoint.drain`) or waits
+(:meth:`~AgentEndpoint.wait_neighbours_at`) decodes and keeps them, so no Python runs on the
+transport's threads for them. Ticks, truth and liveliness are called back as always, and a change
+of those wakes a thread waiting on a queue. What that saves, and why, is in docs/comms.md.
+
 Receivers never raise on bad input: every dropped sample increments ``counters[reason]``, where
 reason is a :class:`~mass_fleet.comms.errors.WireError` reason or one of ``id_mismatch``,
 ``not_neighbour``, ``stale`` (older than, or equal to, the newest kept), ``on_update_error``, and
@@ -16,6 +23,7 @@ counted under ``accepted``.
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable, Iterable
 from functools import partial
@@ -26,18 +34,28 @@ from mass_fleet.comms.errors import BusUsageError, WireError
 from mass_fleet.comms.keys import validate_agent_id
 from mass_fleet.comms.messages import AgentState, AgentStatus, ClockTick, WorldTruth
 from mass_fleet.comms.plausibility import JumpFilter, PlausibilityLimits, implausible
-from mass_fleet.comms.transport import Transport
+from mass_fleet.comms.transport import QueuedSubscription, Transport
 
 _log = logging.getLogger(__name__)
 
 __all__ = ["AgentEndpoint", "Clock", "OnUpdate", "Received", "SupervisorEndpoint", "WorldEndpoint"]
+
+WATCH_S = 0.1
+"""How long a thread waits on one neighbour's queue before it looks at all of them again and at
+its deadline: the resolution of a queued barrier's timeout, and the longest a full queue of
+another key can hold up the transport's receiving while the barrier waits (zenoh_bus.QUEUE_CAPACITY)."""
+
+POLL_S = 0.005
+"""A queued endpoint's :meth:`AgentEndpoint.wait` looks at the states this often (states wake nobody)."""
+
 
 class AgentEndpoint(_Endpoint):
     """Agent ``agent_id``'s view of the bus: publishes its state, keeps its neighbours' newest.
 
     Subscribes one key per neighbour (never a wildcard), plus ``leader_id``'s state if given (for
     the shrink scale), plus the clock tick and (unless ``truth=False``: a companion computes the
-    truth itself, world/truth.py) the world's truth. Declares ``agent/<id>/alive``.
+    truth itself, world/truth.py) the world's truth. Declares ``agent/<id>/alive``. With
+    ``queued_states`` the states wait in queues for the reading thread (module docstring).
     """
 
     def __init__(
@@ -53,6 +71,7 @@ class AgentEndpoint(_Endpoint):
         hook_on_states: bool = True,
         truth: bool = True,
         plausibility: PlausibilityLimits | None = None,
+        queued_states: bool = False,
     ) -> None:
         super().__init__(transport, fleet, clock, on_update)
         self._limits = plausibility
@@ -60,9 +79,10 @@ class AgentEndpoint(_Endpoint):
         self._jumps = None if plausibility is None else JumpFilter(plausibility)
         self._own_tick = -1
         """The newest tick this agent has waited for (lockstep), for the tick rule."""
-        self._hook_on_states = hook_on_states
-        """False: ``on_update`` fires for truth, ticks and liveliness only (a lockstep companion
-        waits for neighbour states on the condition, so waking its loop for each one is waste)."""
+        self._hook_on_states = hook_on_states and not queued_states
+        """False: ``on_update`` fires for truth, ticks and liveliness only (a companion waits for
+        neighbour states on the condition or its queues, so waking its loop for each one is waste).
+        Queued states never call it."""
         self.agent_id = validate_agent_id(agent_id)
         self.neighbours = frozenset(validate_agent_id(j) for j in neighbours)
         if self.agent_id in self.neighbours:
@@ -77,9 +97,23 @@ class AgentEndpoint(_Endpoint):
         self._tick_received_s: float | None = None
         self._barrier: Callable[[], bool] | None = None
         """Set while :meth:`wait_neighbours_at` waits: whether the barrier is complete."""
+        self._queues: dict[int, QueuedSubscription] = {}
+        """Queued states: each source's queue, in id order."""
+        self._waiting_on: QueuedSubscription | None = None
+        """The queue a thread is blocked on (under the lock; a change of tick or liveliness wakes it)."""
+        self._waiting_since = 0.0
+        self._last_in: int | None = None
+        """The source whose state a queued barrier waited for last (likely the last to come)."""
+        self._watch_stop = threading.Event()
+        self._watchdog: threading.Thread | None = None
         try:
             for j in sorted(self._sources):
-                self._keep(transport.subscribe(self.keys.state(j), partial(self._on_state, j)))
+                if queued_states:
+                    queue = transport.subscribe_queued(self.keys.state(j))
+                    self._keep(queue)
+                    self._queues[j] = queue
+                else:
+                    self._keep(transport.subscribe(self.keys.state(j), partial(self._on_state, j)))
             for j in sorted(self.neighbours):
                 self._keep(transport.subscribe_liveliness(self.keys.alive(j), partial(self._on_alive, j)))
             if truth:
@@ -110,12 +144,22 @@ class AgentEndpoint(_Endpoint):
     def snapshot(self) -> dict[int, Received]:
         """Newest accepted state of each neighbour heard from (a copy; the leader only if a neighbour)."""
         with self._cond:
+            self._drain()
             return {j: r for j, r in self._states.items() if j in self.neighbours}
 
     def leader(self) -> Received | None:
         """Newest state of ``leader_id`` (subscribed even when it is not a neighbour)."""
         with self._cond:
+            self._drain()
             return None if self.leader_id is None else self._states.get(self.leader_id)
+
+    def drain(self) -> None:
+        """Queued states: decode and keep what has come, now. A reading method does it too; a
+        loop calls this whenever it wakes, so that no queue fills (zenoh_bus.QUEUE_CAPACITY).
+        Nothing to do otherwise."""
+        if self._queues:
+            with self._cond:
+                self._drain()
 
     def alive_neighbours(self) -> set[int]:
         """Neighbours whose liveliness token is currently declared."""
@@ -167,13 +211,24 @@ class AgentEndpoint(_Endpoint):
                 j for j in self.neighbours if (r := self._states.get(j)) is None or r.state.tick < tick
             )
 
-        def done() -> bool:
+        def awaited() -> frozenset[int]:
+            """The sources the barrier still waits for (empty: it is complete)."""
             if self._tick is not None and self._tick.finished:
-                return True
+                return frozenset()
+            waiting = missing() & self._alive
             if leader and ((r := self._states.get(self.leader_id)) is None or r.state.tick < tick):  # type: ignore[arg-type]
-                return False
-            return not (missing() & self._alive)
+                return waiting | {self.leader_id}  # type: ignore[arg-type]
+            return waiting
 
+        def done() -> bool:
+            return not awaited()
+
+        if self._queues:
+            with self._cond:
+                self._own_tick = max(self._own_tick, tick)
+            self._wait_queued(awaited, timeout_s)
+            with self._cond:
+                return missing()
         with self._cond:
             self._own_tick = max(self._own_tick, tick)
             self._barrier = done
@@ -182,6 +237,95 @@ class AgentEndpoint(_Endpoint):
             finally:
                 self._barrier = None
             return missing()
+
+    def _wait(self, ready: Callable[[], bool], timeout_s: float) -> bool:
+        if not self._queues:
+            return super()._wait(ready, timeout_s)
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        with self._cond:
+            while not self._closed:
+                self._drain()
+                if ready():
+                    return True
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._waiters += 1
+                try:
+                    self._cond.wait(min(left, POLL_S))
+                finally:
+                    self._waiters -= 1
+            return False
+
+    # ------------------------------------------------------------ queued states (the reading thread)
+
+    def _drain(self) -> None:
+        """Decode and keep every queued state (under the lock; a queue being waited on is its
+        waiter's to read)."""
+        if self._closed:
+            return
+        for j, queue in self._queues.items():
+            if queue is self._waiting_on:
+                continue
+            while (payload := queue.take()) is not None:
+                self._on_state(j, "", payload)
+
+    def _wait_queued(self, awaited: Callable[[], frozenset[int]], timeout_s: float) -> None:
+        """Until ``awaited()`` is empty, the endpoint closes or ``timeout_s`` passes: block on the
+        queue of one source awaited. A tick, a liveliness change, close and the watchdog (every
+        :data:`WATCH_S`) wake it, to look at every queue and the deadline again.
+
+        Each wake-up is a thread switch, so it waits for the source whose state came last the tick
+        before, if that one is awaited: the others' are then most likely in their queues already."""
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        while True:
+            with self._cond:
+                self._drain()
+                sources = awaited()
+                if self._closed or not sources or time.monotonic() >= deadline:
+                    return
+                j = self._last_in if self._last_in in sources else min(sources)
+                queue = self._queues[j]
+                self._waiting_on, self._waiting_since = queue, time.monotonic()
+                if self._watchdog is None:
+                    self._watchdog = threading.Thread(target=self._watch, name=f"agent {self.agent_id} queue watch",
+                                                      daemon=True)
+                    self._watchdog.start()
+            payload = queue.wait()
+            with self._cond:
+                self._waiting_on = None
+                self._cond.notify_all()  # close() waits for the queue to be free
+                if payload is not None and not self._closed:
+                    self._on_state(j, "", payload)
+                    self._last_in = j
+
+    def _wake_waiter(self) -> None:
+        """Make a thread blocked on a queue look again (from any thread)."""
+        with self._cond:
+            queue = self._waiting_on
+        if queue is not None:
+            queue.wake()
+
+    def _watch(self) -> None:
+        """The watchdog's thread: wakes a queue waiter that has waited :data:`WATCH_S` (a thread of
+        its own, so that nothing on the transport's threads need run for the states)."""
+        while not self._watch_stop.wait(WATCH_S):
+            with self._cond:
+                queue = self._waiting_on
+                stuck = queue is not None and time.monotonic() - self._waiting_since >= WATCH_S
+            if stuck:
+                queue.wake()  # type: ignore[union-attr]
+
+    def _before_undeclare(self) -> None:
+        """Closing: stop the watchdog, and wake a thread blocked on a queue and let it leave (a
+        queue must not be undeclared under its waiter)."""
+        self._watch_stop.set()
+        self._wake_waiter()
+        with self._cond:
+            if not self._cond.wait_for(lambda: self._waiting_on is None, timeout=5.0):
+                _log.warning("agent %d: a thread still waits on a state queue; undeclaring anyway", self.agent_id)
+        if self._watchdog is not None and self._watchdog is not threading.current_thread():
+            self._watchdog.join(timeout=1.0)
 
     # ------------------------------------------------------------ callbacks (transport threads)
 
@@ -222,6 +366,7 @@ class AgentEndpoint(_Endpoint):
                 if self._jumps is not None:
                     self._jumps.forget(key_id)
         self._changed()
+        self._wake_waiter()  # a queued barrier stops waiting for a neighbour that is gone
 
     def _tick_floor(self) -> int:
         """The newest tick this agent knows: its own barrier's, or the world's (under the lock)."""
@@ -263,6 +408,7 @@ class AgentEndpoint(_Endpoint):
             self._tick_received_s = self._clock()
             self._counters["accepted"] += 1
         self._changed()
+        self._wake_waiter()  # a finished tick ends a queued barrier
 
 
 class WorldEndpoint(_Endpoint):

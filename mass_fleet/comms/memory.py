@@ -23,7 +23,7 @@ from typing import Any
 
 from mass_fleet.comms.bus import Bus
 from mass_fleet.comms.errors import BusClosedError
-from mass_fleet.comms.transport import CallbackHandle, Handle, LivelinessCallback, SampleCallback
+from mass_fleet.comms.transport import CallbackHandle, Handle, LivelinessCallback, QueuedSubscription, SampleCallback
 
 _log = logging.getLogger(__name__)
 
@@ -139,6 +139,9 @@ class _Wrapper(Bus):
 
     def subscribe(self, key_expr: str, callback: SampleCallback) -> Handle:
         return self.inner.subscribe(key_expr, callback)
+
+    def subscribe_queued(self, key: str) -> QueuedSubscription:
+        return self.inner.subscribe_queued(key)
 
     def declare_token(self, key: str) -> Handle:
         return self.inner.declare_token(key)

@@ -2,7 +2,9 @@
 
 One :class:`ZenohBus` per process (one session); endpoints from it declare their own subscribers
 and tokens. zenoh-python runs our callbacks on its own threads (by default a Python thread per
-callback subscriber, fed by Zenoh's network threads), never on an asyncio loop.
+callback subscriber, fed by Zenoh's network threads), never on an asyncio loop. A queued
+subscription (:meth:`ZenohBus.subscribe_queued`) is a FIFO channel instead, which Zenoh's threads
+fill without entering Python.
 
 Publishers are declared once per key and cached. Lockstep-critical keys (agent state, clock
 tick, world truth) are published ``express`` (no batching delay) with congestion control
@@ -20,10 +22,15 @@ import zenoh
 from mass_fleet.comms.bus import Bus
 from mass_fleet.comms.errors import BusClosedError
 from mass_fleet.comms.thread_state import keep_thread_state
-from mass_fleet.comms.transport import CallbackHandle, Handle, LivelinessCallback, SampleCallback
+from mass_fleet.comms.transport import CallbackHandle, Handle, LivelinessCallback, QueuedSubscription, SampleCallback
 from mass_fleet.comms.zenoh_config import ZenohEndpoint, open_session
 
 _log = logging.getLogger(__name__)
+
+QUEUE_CAPACITY = 256
+"""Samples a queued subscription holds. A full Zenoh FIFO channel holds up the session's receiving
+(every key's) until its reader takes one, so its reader must take them at least once a control
+tick: a neighbour sends one a tick, and a flood of hostile payloads has 256 to fill first."""
 
 
 class ZenohBus(Bus):
@@ -68,6 +75,12 @@ class ZenohBus(Bus):
             # store under a lock, so they are safe to run there.
             subscriber = self.session.declare_subscriber(key_expr, zenoh.handlers.Callback(on_sample, indirect=False))
         return CallbackHandle(subscriber.undeclare)
+
+    def subscribe_queued(self, key: str) -> QueuedSubscription:
+        with self._lock:
+            self._check_open()
+            subscriber = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(QUEUE_CAPACITY))
+        return _FifoQueue(self.session, key, subscriber)
 
     def declare_token(self, key: str) -> Handle:
         with self._lock:
@@ -122,3 +135,47 @@ class ZenohBus(Bus):
     def _check_open(self) -> None:
         if self._closed:
             raise BusClosedError("zenoh bus is closed")
+
+
+class _FifoQueue(QueuedSubscription):
+    """A subscriber with a Zenoh FIFO channel: Zenoh's threads push samples without entering Python.
+
+    A wake is a DELETE sample put on the key for this session only (``Locality.SESSION_LOCAL``:
+    it never reaches the network); every DELETE reads as a wake, as our keys carry only PUTs.
+    """
+
+    def __init__(self, session: zenoh.Session, key: str, subscriber: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]]) -> None:
+        self._session = session
+        self._key = key
+        self._subscriber = subscriber
+        self._lock = threading.Lock()
+        self._closed = False
+
+    def take(self) -> bytes | None:
+        while (sample := self._subscriber.try_recv()) is not None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                return sample.payload.to_bytes()
+        return None
+
+    def wait(self) -> bytes | None:
+        try:
+            sample = self._subscriber.recv()
+        except zenoh.ZError:  # the session closed under us: nothing more will come
+            return None
+        return sample.payload.to_bytes() if sample.kind == zenoh.SampleKind.PUT else None
+
+    def wake(self) -> None:
+        try:
+            self._session.delete(self._key, allowed_destination=zenoh.Locality.SESSION_LOCAL)
+        except zenoh.ZError:  # the session is closed, and a waiting recv() has returned already
+            pass
+
+    def close(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        try:
+            self._subscriber.undeclare()
+        except zenoh.ZError:
+            _log.debug("queued subscriber undeclare failed during close", exc_info=True)

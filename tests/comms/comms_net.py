@@ -15,8 +15,10 @@ _fleet_ids = itertools.count()
 class Net:
     """A test's network: makes buses (one per simulated process) and closes them all at the end."""
 
-    def __init__(self, kind: str, fleet: str, router_endpoint: str | None) -> None:
+    def __init__(self, kind: str, fleet: str, router_endpoint: str | None, *, queued: bool = False) -> None:
         self.kind = kind
+        self.queued = queued
+        """Agents take their neighbours' states from queues (``queued_states``)."""
         self.fleet = fleet
         self._router_endpoint = router_endpoint
         self._hub = InMemoryBus() if kind == "memory" else None
@@ -38,6 +40,7 @@ class Net:
 
     def agent(self, agent_id: int, neighbours: set[int], **kwargs: object) -> AgentEndpoint:
         """Agent ``agent_id`` on its own connection."""
+        kwargs.setdefault("queued_states", self.queued)
         endpoint = self.bus().agent_endpoint(self.fleet, agent_id, neighbours, **kwargs)  # type: ignore[arg-type]
         self._endpoints.append(endpoint)
         return endpoint

@@ -29,11 +29,14 @@ def fleet() -> str:
     return f"t{next(_fleet_ids)}"
 
 
-@pytest.fixture(params=["memory", pytest.param("zenoh", marks=pytest.mark.zenoh)])
+@pytest.fixture(params=["memory", pytest.param("zenoh", marks=pytest.mark.zenoh),
+                        "memory-queued", pytest.param("zenoh-queued", marks=pytest.mark.zenoh)])
 def net(request: pytest.FixtureRequest, fleet: str) -> Iterator[Net]:
-    """Connected buses of one transport; the contract suite runs once per transport."""
-    endpoint = request.getfixturevalue("router_endpoint") if request.param == "zenoh" else None
-    network = Net(request.param, fleet, endpoint)
+    """Connected buses of one transport; the contract suite runs once per transport, and again with
+    the agents' states queued for the reader (``queued_states``, what a companion flies with)."""
+    kind, _, queued = request.param.partition("-")
+    endpoint = request.getfixturevalue("router_endpoint") if kind == "zenoh" else None
+    network = Net(kind, fleet, endpoint, queued=bool(queued))
     try:
         yield network
     finally:

@@ -222,7 +222,8 @@ def test_that_two_fleets_on_one_network_do_not_see_each_other(net: Net) -> None:
 
 
 def test_that_on_update_runs_after_each_accepted_sample(net: Net) -> None:
-    # given agent 1 with an on_update hook that counts calls from any thread
+    # given agent 1 with an on_update hook that counts calls from any thread (queued states call
+    # nobody: they wait for the reader, and the hook then runs for the liveliness change only)
     calls: list[int] = []
     lock = threading.Lock()
     enough = threading.Event()
@@ -243,10 +244,14 @@ def test_that_on_update_runs_after_each_accepted_sample(net: Net) -> None:
     for k in (1, 2, 3, 4):
         talker.publish_state(state(2, tick=k))
     talker.publish_state(state(2, tick=0))
-    # then the hook ran once per accepted sample: 4 times
-    assert enough.wait(WAIT_S)
+    # then the hook ran once per accepted sample: 4 times (queued: none, yet all were taken)
     assert listener.wait(lambda _s: listener.counters.get("stale") == 1, WAIT_S)
-    assert len(calls) == 4
+    if net.queued:
+        assert listener.counters == {"accepted": 4, "stale": 1}
+        assert calls == []
+    else:
+        assert enough.wait(WAIT_S)
+        assert len(calls) == 4
 
 
 def test_that_the_lockstep_barrier_waits_only_for_live_neighbours(net: Net) -> None:

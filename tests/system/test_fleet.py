@@ -54,17 +54,25 @@ class OutsideObserver:
         if run is None:
             self.error = "no run.json"
             return
-        with ZenohBus.open(client_endpoint(run["zenoh_endpoint"])) as bus:
+        garbage = (b"", b"garbage", b"MF\x09\x01" + bytes(88), b"MF\x01\x01" + bytes(10), bytes(5000))
+        forwarded = threading.Semaphore(0)
+        with ZenohBus.open(client_endpoint(run["zenoh_endpoint"])) as bus, \
+                ZenohBus.open(client_endpoint(run["zenoh_endpoint"])) as listener:
             watch = bus.supervisor_endpoint(run["fleet"])
             key = FleetKeys(run["fleet"]).state(2)
+            # the router's copies of the garbage: a session closed with puts still queued loses them
+            # (on a loaded machine, the tail of this burst once), so it stays open until all came back
+            listener.subscribe(key, lambda _k, payload: forwarded.release() if payload in garbage else None)
             ok = watch.wait(lambda w: len(w.snapshot()) == 7, 900)
             if not ok:
                 self.error = "never saw all 7 agents' states"
                 return
-            for payload in (b"", b"garbage", b"MF\x09\x01" + bytes(88), b"MF\x01\x01" + bytes(10), bytes(5000)):
+            for payload in garbage:
                 for _ in range(20):
                     bus.put(key, payload)
                     self.garbage_sent += 1
+            if not all(forwarded.acquire(timeout=120) for _ in range(self.garbage_sent)):
+                self.error = "the router did not forward all the garbage"
             self.states = {i: r.state.seq for i, r in watch.snapshot().items()}
 
 
