@@ -60,8 +60,9 @@ class OutsideObserver:
                 ZenohBus.open(client_endpoint(run["zenoh_endpoint"])) as listener:
             watch = bus.supervisor_endpoint(run["fleet"])
             key = FleetKeys(run["fleet"]).state(2)
-            # the router's copies of the garbage: a session closed with puts still queued loses them
-            # (on a loaded machine, the tail of this burst once), so it stays open until all came back
+            # the router's copies of the garbage: the session stays open until all came back (on a
+            # loaded machine the tail of this burst once never reached the companions, most likely
+            # because the session closed with those puts still queued)
             listener.subscribe(key, lambda _k, payload: forwarded.release() if payload in garbage else None)
             ok = watch.wait(lambda w: len(w.snapshot()) == 7, 900)
             if not ok:
