@@ -19,8 +19,8 @@ own, CPU counted by the kernel for the whole process (its Zenoh threads included
 - ``fifo``: no Python on Zenoh's threads at all: each key's samples queue in a Zenoh FIFO channel
   (``zenoh.handlers.FifoChannel``) and the waiting thread takes them with a blocking ``recv()``
   per key, then puts: the floor under draining queues (no decoding, no timeout);
-- ``endpoint-queued``: our endpoint with ``queued_states`` (what a companion runs): the states
-  wait in FIFO channels and the barrier takes and decodes them on the waiting thread.
+- ``endpoint-queued``: our endpoint with ``queued_states`` (what a lockstep companion runs): the
+  states wait in FIFO channels and the barrier takes and decodes them on the waiting thread.
 
 Both receive the same encoded bytes from this process (a router and a client session on a free
 127.0.0.1 port, multicast scouting off), one round in flight at a time. It prints the CPU per
@@ -199,7 +199,9 @@ OPTIONS = (("bare", "default"), ("bare-kept", "default"), ("bare-kept", "rx1"), 
 """(subscriber, runtime) pairs measured, in this order, each ``--repeats`` times interleaved."""
 BASELINE = ("bare", "default")
 COMPANION = ("endpoint-queued", "rx-on-app")
-"""What a companion runs (``mass-fleet agent`` hands rx to app: zenoh_config.ONE_LINK_RUNTIME)."""
+"""What a lockstep companion runs (``mass-fleet agent`` hands rx to app: zenoh_config.ONE_LINK_RUNTIME)."""
+REALTIME_COMPANION = ("endpoint", "rx-on-app")
+"""What a realtime companion runs: called back, as it judges a state's age from its arrival."""
 
 
 def drive(mode: str, runtime: str, connect: str, session: zenoh.Session, neighbours: int, rounds: int, warmup: int,
@@ -258,7 +260,7 @@ def main() -> None:
     ap.add_argument("--exchange", choices=EXCHANGES, default="states",
                     help="states (what a companion receives now) or tick+truth+states (before 955100d)")
     ap.add_argument("--only", metavar="MODE,...", help="measure only these subscribers (and bare, the baseline, and "
-                                                       "endpoint-queued, the companion's)")
+                                                       "the companions' own)")
     ap.add_argument("--subscriber", choices=MODES, help=argparse.SUPPRESS)
     ap.add_argument("--connect", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -271,14 +273,15 @@ def main() -> None:
     only = None if args.only is None else set(args.only.split(","))
     if only is not None and not only <= set(MODES):
         sys.exit(f"--only: unknown subscriber {sorted(only - set(MODES))}; choose from {', '.join(MODES)}")
-    options = [o for o in OPTIONS if only is None or o[0] in only or o in (BASELINE, COMPANION)]
+    options = [o for o in OPTIONS if only is None or o[0] in only or o in (BASELINE, COMPANION, REALTIME_COMPANION)]
     runs: dict[tuple[str, str], list[tuple[float, float]]] = {option: [] for option in options}
     try:
         for _ in range(args.repeats):
             for mode, runtime in options:
                 runs[(mode, runtime)].append(drive(mode, runtime, listen, session, args.neighbours, args.rounds,
                                                    args.warmup, args.exchange))
-        hex_us = drive("endpoint-queued", "rx-on-app", listen, session, 6, args.rounds, args.warmup, "states")[0]  # a hex fleet's inner agent
+        # a hex fleet's inner agent, as a realtime companion takes its states (called back)
+        hex_us = drive(*REALTIME_COMPANION, listen, session, 6, args.rounds, args.warmup, "states")[0]
     finally:
         session.close()  # type: ignore[no-untyped-call]
         router.close()  # type: ignore[no-untyped-call]
@@ -289,12 +292,13 @@ def main() -> None:
           f"median of {args.repeats}, {cores} cores; ratios against bare/default in this run")
     for (mode, runtime), (cpu_us, rate) in median.items():
         print(f"  {mode:16s} {runtime:10s} {cpu_us:6.0f} us of CPU per round  ({cpu_us / baseline:4.2f}x)   {rate:6.0f} rounds/s")
-    print(f"  endpoint-queued, rx-on-app, 6 neighbour states: {hex_us:5.0f} us of CPU per round")
+    print(f"  {'/'.join(REALTIME_COMPANION)}, 6 neighbour states: {hex_us:5.0f} us of CPU per round")
     ours_us = median[COMPANION][0]
     rtf = cores / (args.agents * args.rate_hz * ours_us * 1e-6)
-    print(f"the companion's exchange (endpoint-queued, rx-on-app) alone, with every core to the companions and nothing else to do, bounds:\n"
-          f"  {args.agents} companions at {args.rate_hz:g} Hz in lockstep to a real-time factor of {rtf:.1f}\n"
-          f"  a realtime fleet of 6-neighbour companions at 50 Hz to {cores / (50 * hex_us * 1e-6):.0f} of them")
+    print(f"a companion's exchange alone, with every core to the companions and nothing else to do, bounds:\n"
+          f"  {args.agents} companions at {args.rate_hz:g} Hz in lockstep ({'/'.join(COMPANION)}) to a real-time factor of {rtf:.1f}\n"
+          f"  a realtime fleet of 6-neighbour companions at 50 Hz ({'/'.join(REALTIME_COMPANION)}) to "
+          f"{cores / (50 * hex_us * 1e-6):.0f} of them")
 
 
 if __name__ == "__main__":
