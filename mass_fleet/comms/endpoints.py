@@ -30,7 +30,7 @@ from functools import partial
 
 from mass_fleet.comms import wire
 from mass_fleet.comms.endpoint_base import Clock, OnUpdate, Received, _Endpoint, newer
-from mass_fleet.comms.errors import BusUsageError, WireError
+from mass_fleet.comms.errors import BusClosedError, BusUsageError, WireError
 from mass_fleet.comms.keys import validate_agent_id
 from mass_fleet.comms.messages import AgentState, AgentStatus, ClockTick, WorldTruth
 from mass_fleet.comms.plausibility import JumpFilter, PlausibilityLimits, implausible
@@ -291,13 +291,18 @@ class AgentEndpoint(_Endpoint):
                     self._watchdog = threading.Thread(target=self._watch, name=f"agent {self.agent_id} queue watch",
                                                       daemon=True)
                     self._watchdog.start()
-            payload = queue.wait()
+            try:
+                payload, gone = queue.wait(), False
+            except BusClosedError:  # the transport closed under the endpoint: nothing more will come
+                payload, gone = None, True
             with self._cond:
                 self._waiting_on = None
                 self._cond.notify_all()  # close() waits for the queue to be free
                 if payload is not None and not self._closed:
                     self._on_state(j, "", payload)
                     self._last_in = j
+            if gone:
+                return
 
     def _wake_waiter(self) -> None:
         """Make a thread blocked on a queue look again (from any thread)."""

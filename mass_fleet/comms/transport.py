@@ -44,7 +44,8 @@ class QueuedSubscription(ABC):
 
     @abstractmethod
     def wait(self) -> bytes | None:
-        """Block until a payload is queued (returned) or :meth:`wake` is called (None)."""
+        """Block until a payload is queued (returned) or :meth:`wake` is called (None); raises
+        :class:`~mass_fleet.comms.errors.BusClosedError` if the transport has closed under it."""
 
     @abstractmethod
     def wake(self) -> None:

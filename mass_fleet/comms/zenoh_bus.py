@@ -152,16 +152,19 @@ class _FifoQueue(QueuedSubscription):
         self._closed = False
 
     def take(self) -> bytes | None:
-        while (sample := self._subscriber.try_recv()) is not None:
-            if sample.kind == zenoh.SampleKind.PUT:
-                return sample.payload.to_bytes()
+        try:
+            while (sample := self._subscriber.try_recv()) is not None:
+                if sample.kind == zenoh.SampleKind.PUT:
+                    return sample.payload.to_bytes()
+        except zenoh.ZError:  # the session is closed: nothing more will come
+            pass
         return None
 
     def wait(self) -> bytes | None:
         try:
             sample = self._subscriber.recv()
-        except zenoh.ZError:  # the session closed under us: nothing more will come
-            return None
+        except zenoh.ZError as exc:  # the session closed under us: nothing more will come
+            raise BusClosedError("zenoh bus is closed") from exc
         return sample.payload.to_bytes() if sample.kind == zenoh.SampleKind.PUT else None
 
     def wake(self) -> None:

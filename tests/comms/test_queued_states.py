@@ -118,6 +118,26 @@ def test_that_closing_the_endpoint_ends_a_blocked_barrier(queued: Net, monkeypat
     assert eps[1].closed
 
 
+@pytest.mark.zenoh
+def test_that_a_blocked_barrier_ends_when_its_session_closes_under_it(fleet: str, router_endpoint: str,
+                                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    # given agent 1 blocked on neighbour 2's queue, on a bus of its own
+    monkeypatch.setattr(endpoints, "WATCH_S", SLOW_WATCH_S)
+    net = Net("zenoh", fleet, router_endpoint, queued=True)
+    try:
+        eps = net.agents({1: {2}, 2: {1}})
+        barrier = Barrier(lambda: eps[1].wait_neighbours_at(3, timeout_s=SLOW_WATCH_S))
+        assert barrier.blocked_on_a_queue(eps[1])
+        # when that bus closes before the endpoint does
+        net._buses[0].close()
+        # then the barrier ends, missing agent 2, and reading the endpoint still works
+        assert barrier.join() == {2}
+        assert eps[1].snapshot() == {}
+        assert eps[1].wait_neighbours_at(4, timeout_s=0.01) == {2}
+    finally:
+        net.close()
+
+
 def test_that_the_watchdog_ends_a_barrier_at_its_timeout(queued: Net) -> None:
     # given agent 1 whose neighbour 2 never publishes
     eps = queued.agents({1: {2}, 2: {1}})
