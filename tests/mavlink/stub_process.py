@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import os
-import socket
 import subprocess
 import sys
 import threading
 from typing import Any
+
+from stub_control import Control
 
 STARTUP_S = 30.0
 """Upper bound for the stub's `ready` line (it returns as soon as the line is printed)."""
@@ -75,30 +75,3 @@ class Stub:
                 self.proc.wait(10)
             except subprocess.TimeoutExpired:
                 self.kill()
-
-
-class Control:
-    """The stub's JSON-lines control channel (step, place, state)."""
-
-    def __init__(self, port: int) -> None:
-        self.sock = socket.create_connection(("127.0.0.1", port), timeout=10.0)
-        self.file = self.sock.makefile("rb")
-
-    def call(self, op: str, **kw: Any) -> dict[str, Any]:
-        self.sock.sendall((json.dumps({"op": op, **kw}) + "\n").encode())
-        line = self.file.readline()
-        assert line, "control channel closed"
-        reply: dict[str, Any] = json.loads(line)
-        return reply
-
-    def step(self, dt_us: int, await_: list[int] | None = None) -> dict[str, Any]:
-        reply = self.call("step", dt_us=dt_us, timeout_s=2.0, **({"await": await_} if await_ else {}))
-        assert reply["ok"], reply
-        return reply
-
-    def close(self) -> None:
-        try:
-            self.file.close()
-            self.sock.close()
-        except OSError:
-            pass

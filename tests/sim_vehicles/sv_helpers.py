@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import math
 import select
@@ -14,6 +13,7 @@ from typing import Any, Callable
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_vehicles.server import FleetServer, ServerConfig
+from stub_control import Control  # noqa: F401 - the tests here import it from this module
 
 NAN = math.nan
 PX4_OFFBOARD = 6 << 16
@@ -97,32 +97,6 @@ class MavClient:
                  yaw: float = 0.0, yaw_rate: float = 0.0, target: int = 1, frame: int = 1, t_ms: int = 0) -> None:
         self.send(mavlink.MAVLink_set_position_target_local_ned_message(
             t_ms, target, 1, frame, mask, *pos, *vel, *acc, yaw, yaw_rate))
-
-
-class Control:
-    """Line-JSON client for the control channel."""
-
-    def __init__(self, port: int) -> None:
-        self.sock = socket.create_connection(("127.0.0.1", port), timeout=10.0)
-        self.file = self.sock.makefile("rb")
-
-    def call(self, op: str, **kw: Any) -> dict[str, Any]:
-        self.sock.sendall((json.dumps({"op": op, **kw}) + "\n").encode())
-        return self.raw_reply()
-
-    def raw_reply(self) -> dict[str, Any]:
-        line = self.file.readline()
-        assert line, "control channel closed"
-        return json.loads(line)
-
-    def step(self, dt_us: int, await_: list[int] | None = None, timeout_s: float = 2.0) -> dict[str, Any]:
-        reply = self.call("step", dt_us=dt_us, timeout_s=timeout_s, **({"await": await_} if await_ else {}))
-        assert reply["ok"], reply
-        return reply
-
-    def close(self) -> None:
-        self.file.close()
-        self.sock.close()
 
 
 class Harness:
