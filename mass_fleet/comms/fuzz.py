@@ -10,6 +10,14 @@ newer message for its key (a flipped mantissa bit of the newest state, a bit fli
 tick forward) is a forgery that no receiver can tell from the real sender without
 authentication: it is drawn again and counted in ``skipped``. What it sends is therefore exactly
 the malformed, mislabelled and replayed traffic receivers must count and drop.
+
+"Newer" is judged against what a receiver has for certain, not against the newest real message
+the generator saw: a receiver may not have that one yet when a payload reaches it (a router
+forwards the real message and ours on different threads, and ours can overtake it). So a valid
+mutation is sent only if it is no newer than the real message ``receiver_lag`` before the newest,
+or is a real message byte for byte (a replay: whichever copy a receiver takes first, it drops
+the other as stale, and both say the same). A bit flip in the newest state's seq, or in its
+position with the seq kept, is drawn again.
 """
 
 from __future__ import annotations
@@ -92,10 +100,16 @@ class HostileGenerator:
     """
 
     def __init__(self, seed: int, agent_id: int, targets: tuple[Target, ...] = ("state", "truth", "tick"), *,
-                 oversized_share: float = 0.002, max_oversized_bytes: int = 2**20) -> None:
+                 oversized_share: float = 0.002, max_oversized_bytes: int = 2**20, receiver_lag: int = 1) -> None:
         self.rng = random.Random(seed)
         self.agent_id = agent_id
         self.targets = targets
+        if receiver_lag < 0 or receiver_lag >= _POOL:
+            raise ValueError(f"receiver_lag must be 0 to {_POOL - 1}, not {receiver_lag}")
+        self.receiver_lag = receiver_lag
+        """How many of the newest real messages on a key a receiver may not have yet when a payload
+        reaches it (module docstring). One in a lockstep fleet: an agent publishes its tick-k state
+        only after every neighbour's tick k-1 state was taken in."""
         self.oversized_share = oversized_share
         self.max_oversized_bytes = max_oversized_bytes
         self._pool: dict[Target, deque[bytes]] = {t: deque(maxlen=_POOL) for t in _TYPE_OF}
@@ -146,10 +160,20 @@ class HostileGenerator:
         for _ in range(1000):
             payload = self._mutate(target, kind)
             reason = receiver_reason(target, payload, self.agent_id, self._newest.get(target))
-            if reason is not None:
+            if reason is not None and (reason != "stale" or self._stale_for_every_receiver(target, payload)):
                 return Hostile(target, kind, payload, reason)
             self.skipped[kind] += 1
         raise RuntimeError(f"no {kind} payload for {target} that a receiver would drop")  # pragma: no cover
+
+    def _stale_for_every_receiver(self, target: Target, payload: bytes) -> bool:
+        """Whether a receiver up to ``receiver_lag`` real messages behind drops ``payload`` (valid,
+        and stale against the newest) as stale too, or takes the same message as the real one."""
+        pool = self._pool[target]
+        if payload in pool:
+            return True
+        if len(pool) <= self.receiver_lag:
+            return False
+        return receiver_reason(target, payload, self.agent_id, _DECODE[target](pool[-1 - self.receiver_lag])) == "stale"
 
     def _mutate(self, target: Target, kind: str) -> bytes:
         rng = self.rng

@@ -73,3 +73,37 @@ def test_that_every_payload_is_counted_under_its_label_and_none_is_accepted() ->
             "count_too_large", "id_mismatch", "stale"} <= expected_agent.keys() | expected_supervisor.keys()
     assert gen.skipped["bit_flip"] > 0  # forgeries (valid and newer after a flip) were drawn again, not sent
     hub.close()
+
+
+def test_that_a_receiver_a_real_message_behind_takes_no_hostile_payload_for_real() -> None:
+    # given agent 1 that has ticks 0 to 8 of agent 2, the truth and the clock, while the generator
+    # has seen tick 9 too (its payloads overtake the real tick 9 on the way, as a router's can)
+    hub = InMemoryBus()
+    agent = hub.agent_endpoint("f", 1, {2})
+    talker, world = hub.agent_endpoint("f", 2, {1}), hub.world_endpoint("f")
+    gen = HostileGenerator(20240613, 2, ("state", "truth", "tick"))
+    for k in range(10):
+        gen.observe("state", wire.encode_state(_state(2, k)))
+        gen.observe("truth", wire.encode_truth(_truth(k)))
+        gen.observe("tick", wire.encode_tick(ClockTick(k, 0.02 * k, True)))
+        if k < 9:
+            talker.publish_state(_state(2, k))
+            world.publish_truth(_truth(k))
+            world.publish_tick(ClockTick(k, 0.02 * k, True))
+    keys = agent.keys
+    key_of = {"state": keys.state(2), "truth": keys.truth, "tick": keys.tick}
+    accepted = agent.counters["accepted"]
+    # when 10 000 hostile payloads reach it, and then the real tick 9
+    drawn = [gen.draw() for _ in range(10_000)]
+    for h in drawn:
+        hub.put(key_of[h.target], h.payload)
+    talker.publish_state(_state(2, 9))
+    world.publish_truth(_truth(9))
+    world.publish_tick(ClockTick(9, 0.02 * 9, True))
+    # then it holds the real tick 9 of each, and accepted one message of each kind, as without the
+    # payloads: at most a byte-for-byte replay of a tick-9 message came first, the same message
+    assert agent.snapshot()[2].state == _state(2, 9)
+    assert (agent.latest_truth(), agent.latest_tick()) == (_truth(9), ClockTick(9, 0.02 * 9, True))
+    assert agent.counters["accepted"] == accepted + 3
+    assert gen.skipped["bit_flip"] > 0
+    hub.close()

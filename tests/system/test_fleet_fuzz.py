@@ -16,7 +16,10 @@ messages it sees on those keys:
 Not sent: a *valid, newer* message for a real agent on its own key, or a valid newer truth or tick.
 Without authentication that forgery is indistinguishable from the real sender (Zenoh access
 control is the security work's job), so the generator draws such mutations again instead of
-sending them. Liveliness forgeries are left to tests/comms/test_hostile_payloads.py.
+sending them. Newer means newer than what a companion has for certain, the real message before
+the newest the attacker saw: the router can forward the attacker's payload to a companion ahead
+of the real one it answers, and a companion would then take one message more than in the clean
+run. Liveliness forgeries are left to tests/comms/test_hostile_payloads.py.
 
 At the same time a UDP socket sends every companion hostile MAVLink at its vehicle port: sim_vehicles'
 frame fuzzer (garbage, bad CRC, truncated, MAVLink 1, foreign sysids), CRC-valid frames forged
