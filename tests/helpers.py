@@ -24,6 +24,16 @@ def assert_vec_close(actual: np.ndarray, expected: np.ndarray, atol: float) -> N
     assert err <= atol, f"max |difference| {err:.3g} > {atol:.3g}:\nactual   {actual}\nexpected {expected}"
 
 
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that was free a moment ago, below the ephemeral range
+    (mass_fleet/free_ports.py), so that no other process's ``:0`` bind takes it before the test binds it."""
+    import socket
+
+    from mass_fleet.free_ports import free_port
+
+    return free_port(socket.SOCK_DGRAM)
+
+
 def stop_process(proc: subprocess.Popen, grace_s: float = 10.0) -> None:
     """SIGTERM, then SIGKILL after ``grace_s``; returns once the process is gone."""
     if proc.poll() is None:

@@ -57,6 +57,7 @@ from typing import Any, Literal
 import zenoh
 
 from mass_fleet.addresses import not_one_address
+from mass_fleet.free_ports import free_port
 from mass_fleet.comms.errors import BusConnectError, EndpointError
 from mass_fleet.comms.zenoh_tls import TLS_BASE64_KEYS, TLS_KEYS, TLS_PREFIX, ZenohTls, diagnose, is_tls, tls_settings
 
@@ -379,17 +380,14 @@ def endpoint_host(endpoint: str) -> str:
 
 
 def free_tcp_endpoint(host: str = "127.0.0.1", *, scheme: str = "tcp") -> str:
-    """``tcp/<host>:<port>`` with a port that was free a moment ago (bind to 0, then release);
-    ``scheme="tls"`` gives ``tls/<host>:<port>`` (TLS runs on a TCP port).
+    """``tcp/<host>:<port>`` with a port that was free a moment ago (:func:`mass_fleet.free_ports.free_port`:
+    below the ephemeral range); ``scheme="tls"`` gives ``tls/<host>:<port>`` (TLS runs on a TCP port).
 
     Zenoh 1.10's Python API does not report the port a ``:0`` listener got, so a process that
-    others must dial picks a free port this way. Another process could take it in between; the
-    caller should retry on a bind failure.
+    others must dial picks a free port this way. Another caller drawing the same way could take it
+    in between; the caller should retry on a bind failure.
     """
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind((host, 0))
-        port = sock.getsockname()[1]
-    return f"{scheme}/{host}:{port}"
+    return f"{scheme}/{host}:{free_port(socket.SOCK_STREAM, host)}"
 
 
 def _set(config: zenoh.Config, key: str, value: object) -> None:

@@ -6,9 +6,10 @@
 
 from __future__ import annotations
 
+from mass_fleet.free_ports import free_port
 from mass_fleet.launch.errors import ChildError, ChildExited, LaunchError, PortAllocationError, ReadinessTimeout
 from mass_fleet.launch.plan import FleetCommands, FleetPlan, spawn_positions
-from mass_fleet.launch.ports import PortReservation, free_port, new_fleet_id, reserve_udp_block
+from mass_fleet.launch.ports import PortReservation, new_fleet_id, reserve_udp_block
 from mass_fleet.launch.processes import Child, ChildRecord, ProcessRunner, pid_alive
 from mass_fleet.launch.supervisor import FleetOptions, FleetOutcome, run_fleet, run_fleet_async
 

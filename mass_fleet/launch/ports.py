@@ -1,6 +1,6 @@
 """Free ports on 127.0.0.1 and fleet ids, so that two fleets on one machine never collide.
 
-Ports are found by binding (port 0 for one port, a random base for a block) and the sockets are
+Ports are found by binding (a random port or base, :mod:`mass_fleet.free_ports`) and the sockets are
 *held* in a :class:`PortReservation` until just before the child that needs the port starts. While
 one supervisor holds a block, another supervisor's probe of the same ports fails and it moves on,
 so concurrent ``mass-fleet up`` runs get disjoint blocks. Blocks are drawn below the Linux ephemeral
@@ -16,11 +16,12 @@ import socket
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
+from mass_fleet.free_ports import BELOW_EPHEMERAL
 from mass_fleet.launch.errors import PortAllocationError
 
 HOST = "127.0.0.1"
-BLOCK_RANGE = (20000, 32000)
-"""Where contiguous UDP blocks are drawn from (below the ephemeral range)."""
+BLOCK_RANGE = BELOW_EPHEMERAL
+"""Where contiguous UDP blocks are drawn from (below the ephemeral range, as single free ports)."""
 
 _fleet_counter = itertools.count()
 
@@ -54,14 +55,6 @@ class PortReservation:
 
     def __exit__(self, *exc: object) -> None:
         self.release()
-
-
-def free_port(kind: int = socket.SOCK_STREAM) -> int:
-    """A port that was free a moment ago (bind to 0, release); ``kind`` is SOCK_STREAM or SOCK_DGRAM."""
-    with socket.socket(socket.AF_INET, kind) as sock:
-        sock.bind((HOST, 0))
-        port: int = sock.getsockname()[1]
-    return port
 
 
 def reserve_udp_block(count: int, *, attempts: int = 200, rng: random.Random | None = None) -> PortReservation:

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import random
 import socket
+from pathlib import Path
 
 import pytest
 
+from mass_fleet.free_ports import BELOW_EPHEMERAL, free_port
 from mass_fleet.launch.errors import PortAllocationError
-from mass_fleet.launch.ports import BLOCK_RANGE, free_port, new_fleet_id, reserve_udp_block
+from mass_fleet.launch.ports import BLOCK_RANGE, new_fleet_id, reserve_udp_block
 
 
 def test_that_a_reserved_block_is_contiguous_held_and_free_after_release() -> None:
@@ -53,11 +55,41 @@ def test_that_fleet_ids_are_unique_and_valid_zenoh_key_chunks() -> None:
         assert fleet.startswith("f")
 
 
-def test_that_free_tcp_ports_are_bindable() -> None:
-    port = free_port()
-    assert 1024 < port <= 65535
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", port))
+@pytest.mark.parametrize("kind", [socket.SOCK_STREAM, socket.SOCK_DGRAM])
+def test_that_free_ports_are_bindable_and_below_the_ephemeral_range(kind: int) -> None:
+    # given the kernel's ephemeral range, where :0 binds and outgoing connections take their ports
+    low, _high = (int(n) for n in Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split())
+    for _ in range(20):
+        # when a free port is drawn / then it is below that range, and the caller can bind it
+        port = free_port(kind)
+        assert BELOW_EPHEMERAL[0] <= port <= BELOW_EPHEMERAL[1] < low
+        with socket.socket(socket.AF_INET, kind) as sock:
+            sock.bind(("127.0.0.1", port))
+
+
+class _Draws(random.Random):
+    """A generator that draws the given ports, in order."""
+
+    def __init__(self, ports: list[int]) -> None:
+        super().__init__(0)
+        self._ports = iter(ports)
+
+    def randint(self, a: int, b: int) -> int:
+        return next(self._ports)
+
+
+def test_that_a_taken_port_is_passed_over_and_too_many_give_a_clear_error() -> None:
+    # given a block of four UDP ports held, and a port free beside it
+    held = reserve_udp_block(4)
+    try:
+        free = free_port(socket.SOCK_DGRAM)
+        # when the draws hit the held ports first / then the free one is returned
+        assert free_port(socket.SOCK_DGRAM, rng=_Draws([*held.ports, free])) == free
+        # and when every try hits a held port / then the error names the host and the range
+        with pytest.raises(OSError, match=r"no free port on 127.0.0.1 in 20000-32000 after 4 tries"):
+            free_port(socket.SOCK_DGRAM, attempts=4, rng=_Draws(list(held.ports)))
+    finally:
+        held.release()
 
 
 def test_that_an_impossible_block_raises_our_error() -> None:

@@ -6,7 +6,7 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from mavlink_ports import free_udp_port  # noqa: F401
+from helpers import free_udp_port  # noqa: F401
 from stub_process import Stub
 
 

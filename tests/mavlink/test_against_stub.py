@@ -17,7 +17,7 @@ from mass_fleet.mavlink.bringup import (BringUp, BringUpConfig, Phase, PhaseFail
 from mass_fleet.mavlink.errors import VehicleLost, VehicleRejected
 from mass_fleet.mavlink.vehicle import VehicleClient
 
-from mavlink_ports import free_udp_port
+from helpers import free_udp_port
 
 pytestmark = pytest.mark.slow
 PX4_BRINGUP = [Phase.CONNECT, Phase.CONFIGURE, Phase.PREFLIGHT, Phase.STREAM, Phase.OFFBOARD, Phase.ARM, Phase.CLIMB, Phase.GOTO,

@@ -16,7 +16,7 @@ import pytest
 
 from conversation import compare, converse
 from mass_fleet.mavlink.vehicle import VehicleClient
-from mavlink_ports import free_udp_port
+from helpers import free_udp_port
 from sitl_helpers import running_sitl
 from stub_process import Stub
 

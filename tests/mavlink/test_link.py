@@ -18,7 +18,7 @@ from mass_fleet.mavlink import messages
 from mass_fleet.mavlink.fastpath import PositionFrame
 from mass_fleet.mavlink.link import VehicleLink
 from mass_fleet.mavlink.urls import parse_vehicle_url
-from mavlink_ports import free_udp_port
+from helpers import free_udp_port
 
 
 class Owner:

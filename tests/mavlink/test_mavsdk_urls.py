@@ -17,7 +17,7 @@ import pytest
 from pymavlink import mavutil
 
 from mass_fleet.agent.node import follow_fd
-from mass_fleet.launch.ports import free_port
+from mass_fleet.free_ports import free_port
 from mass_fleet.mavlink import messages
 from mass_fleet.mavlink.link import VehicleLink
 from mass_fleet.mavlink.urls import parse_vehicle_url

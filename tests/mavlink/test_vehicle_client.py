@@ -16,7 +16,7 @@ from mass_fleet.mavlink import messages
 from mass_fleet.mavlink.errors import LinkTimeout, VehicleLost, VehicleRejected
 from mass_fleet.mavlink.vehicle import LinkState, VehicleClient
 
-from mavlink_ports import free_udp_port
+from helpers import free_udp_port
 
 WAIT_S = 2.0
 

@@ -18,7 +18,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mass_fleet.mavlink.link import MAX_DATAGRAM_BYTES
 from mass_fleet.mavlink.vehicle import VehicleClient
-from mavlink_ports import free_udp_port
+from helpers import free_udp_port
 from sim_vehicles.fuzz import frames
 
 SYSID = 7

@@ -9,7 +9,7 @@ from collections.abc import Callable
 from typing import Any
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "sim_vehicles"))
-from sv_helpers import MASK_VEL_YAW, Harness, MavClient, airborne_offboard  # noqa: E402,F401
+from sv_helpers import MASK_VEL_YAW, Harness, MavClient, airborne_offboard, free_udp_port  # noqa: E402,F401
 
 from mass_fleet.mavlink.signing import now_ticks  # noqa: E402
 
@@ -72,14 +72,6 @@ class StubThread:
         self.server.stop()
         self.thread.join(WAIT_S)
         self.ctl.close()
-
-
-def free_udp_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 class RouterProcess:

@@ -13,6 +13,7 @@ from typing import Any, Callable
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_vehicles.server import FleetServer, ServerConfig
+from helpers import free_udp_port  # noqa: F401 - the tests here import it from this module
 from stub_control import Control  # noqa: F401 - the tests here import it from this module
 
 NAN = math.nan
@@ -146,14 +147,6 @@ def airborne_offboard(h: Harness, idx: int = 0, d_m: float = -10.0) -> None:
     assert c.command(176, 1, 6, 0, target=sysid).result == 0
     assert c.command(400, 1, target=sysid).result == 0
     assert h.ctl.call("place", sysid=sysid, n=0.0, e=0.0, d=d_m)["ok"]
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 class StubProcess:
