@@ -12,15 +12,18 @@ import threading
 from pathlib import Path
 
 import pytest
+from mass_fleet.free_ports import BELOW_EPHEMERAL
 from sv_helpers import Control, MavClient, StubProcess, free_udp_port
 
 pytestmark = pytest.mark.slow
 
 
 def _free_base(count: int) -> tuple[int, socket.socket, int]:
-    """A base port whose vehicle-5 port we can bind (the others only need not collide)."""
+    """A base port whose vehicle-5 port we can bind (the others only need not collide), below the
+    ephemeral range (mass_fleet/free_ports.py)."""
+    low, high = BELOW_EPHEMERAL
     for _ in range(50):
-        base = random.randint(20000, 40000)
+        base = random.randint(low, high - count)
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             s.bind(("127.0.0.1", base + 5))
