@@ -57,9 +57,9 @@ from typing import Any, Literal
 import zenoh
 
 from mass_fleet.addresses import not_one_address
-from mass_fleet.free_ports import free_port
 from mass_fleet.comms.errors import BusConnectError, EndpointError
 from mass_fleet.comms.zenoh_tls import TLS_BASE64_KEYS, TLS_KEYS, TLS_PREFIX, ZenohTls, diagnose, is_tls, tls_settings
+from mass_fleet.free_ports import free_port
 
 Mode = Literal["client", "peer", "router"]
 
