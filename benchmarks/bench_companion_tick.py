@@ -1,6 +1,6 @@
 """A companion's control tick in process: how much of it is our Python, and how much the law.
 
-    ./dev python benchmarks/bench_companion_tick.py [--ticks 3000] [--repeats 5] [--ticks-log]
+    ./dev python benchmarks/bench_companion_tick.py [--ticks 3000] [--repeats 5] [--ticks-log] [--gap-ms 20]
 
 One AgentNode (agent 2 of static_mapf: three neighbours) flies lockstep ticks on the in-memory bus
 against a fake vehicle, so no socket, no Zenoh and no other process is in the figure: what is left
@@ -9,6 +9,10 @@ the law, the setpoint, with ``--ticks-log`` the per-tick CSV row). The three nei
 are published in the same process each tick, and that cost is measured alone and taken off.
 Baseline, in the same run: the law alone (``core.law.agent_tick``) on the same inputs. Each
 figure is the best of ``--repeats`` (thread CPU time), the least a shared machine lets through.
+
+``--gap-ms G`` also flies the ticks G ms apart, asleep in between as a realtime companion is (a
+50 Hz companion sleeps most of its 20 ms), against the same ticks back to back: whether a tick
+costs more after a sleep in a process of its own, with no fleet beside it.
 """
 
 from __future__ import annotations
@@ -92,6 +96,7 @@ def main() -> None:
     ap.add_argument("--ticks", type=int, default=3000)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--ticks-log", action="store_true", help="also write the per-tick CSV row (as `up` does)")
+    ap.add_argument("--gap-ms", type=float, default=None, help="also fly the ticks this far apart, asleep in between")
     args = ap.parse_args()
     scenario = load_scenario(REPO / "scenarios" / "static_mapf.yaml", [])
     bus, clock = InMemoryBus(), Clock()
@@ -123,10 +128,19 @@ def main() -> None:
         for _ in range(n):
             agent_tick(me, node.offset, nbrs, AgentMemory.zeros(), 1.0, node.params)
 
+    def ticks_apart(k0: int, n: int) -> None:
+        for k in range(k0, k0 + n):
+            time.sleep(args.gap_ms / 1e3)  # thread CPU time does not count it
+            for j, endpoint in others.items():
+                endpoint.publish_state(state(j, k))
+            node._control(k * PERIOD_S, k, 12_000 + 10 * k)
+
     ticks(0, 200)  # warm: every path taken once
     law_us = best_us(law, args.ticks, args.repeats)
     publish_us = best_us(publish, args.ticks, args.repeats)
     tick_us = best_us(ticks, args.ticks, args.repeats) - publish_us
+    apart_ticks = max(1, min(args.ticks, int(10_000 / args.gap_ms))) if args.gap_ms else 0  # about 10 s a repeat
+    apart_us = best_us(ticks_apart, apart_ticks, args.repeats) - publish_us if args.gap_ms else None
     node.close()
     for endpoint in others.values():
         endpoint.close()
@@ -135,6 +149,9 @@ def main() -> None:
     print(f"  the law alone (baseline)          {law_us:7.1f} us a tick  (1.00x)")
     print(f"  the whole tick, our Python        {tick_us:7.1f} us a tick  ({tick_us / law_us:.2f}x)")
     print(f"  (three neighbour states published in process, taken off: {publish_us:.1f} us)")
+    if apart_us is not None:
+        print(f"  the whole tick, {args.gap_ms:g} ms apart ({apart_ticks} ticks) {apart_us:7.1f} us a tick  "
+              f"({apart_us / law_us:.2f}x; {apart_us / tick_us:.2f}x the ticks back to back)")
 
 
 if __name__ == "__main__":
