@@ -1,6 +1,6 @@
 """A companion's control tick in process: how much of it is our Python, and how much the law.
 
-    ./dev python benchmarks/bench_companion_tick.py [--ticks 3000] [--repeats 5] [--ticks-log] [--gap-ms 20]
+    ./dev python benchmarks/bench_companion_tick.py [--ticks 3000] [--repeats 5] [--ticks-log] [--gap-ms 20 [--spin]]
 
 One AgentNode (agent 2 of static_mapf: three neighbours) flies lockstep ticks on the in-memory bus
 against a fake vehicle, so no socket, no Zenoh and no other process is in the figure: what is left
@@ -12,7 +12,10 @@ figure is the best of ``--repeats`` (thread CPU time), the least a shared machin
 
 ``--gap-ms G`` also flies the ticks G ms apart, asleep in between as a realtime companion is (a
 50 Hz companion sleeps most of its 20 ms), against the same ticks back to back: whether a tick
-costs more after a sleep in a process of its own, with no fleet beside it.
+costs more after a sleep in a process of its own, with no fleet beside it. ``--spin`` flies them
+G ms apart once more, the gap spent spinning on the clock instead of asleep: the same time passes,
+but the core never goes idle, so what the sleep itself costs is the difference. Only the ticks'
+own thread CPU time is counted in either.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import sys
 import tempfile
 import time
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -81,14 +85,23 @@ def state(j: int, k: int) -> AgentState:
                       consensus_error=(0.01, -0.02), scale=1.0, phase=int(AgentPhase.RUN))
 
 
-def best_us(run, ticks: int, repeats: int) -> float:  # noqa: ANN001
-    """Best of ``repeats`` of ``run(first_tick, ticks)``, in us of thread CPU a tick."""
-    best = float("inf")
+def best_us(run, ticks: int, repeats: int, parts: dict[str, float] | None = None) -> tuple[float, dict[str, float]]:  # noqa: ANN001
+    """Best of ``repeats`` of ``run(first_tick, ticks)``, in us of thread CPU a tick: the CPU time
+    ``run`` returns, or (it returns None) all of its thread's; with the growth of ``parts`` (the
+    node's CPU seconds per part of a tick) in that repeat, in us a tick."""
+    best, best_parts = float("inf"), {}
     for r in range(repeats):
+        before = dict(parts or {})
         t0 = time.thread_time()
-        run((r + 1) * 10 * ticks, ticks)
-        best = min(best, time.thread_time() - t0)
-    return 1e6 * best / ticks
+        counted = run((r + 1) * 10 * ticks, ticks)
+        used = time.thread_time() - t0 if counted is None else counted
+        if used < best:
+            best, best_parts = used, {k: 1e6 * (v - before[k]) / ticks for k, v in (parts or {}).items()}
+    return 1e6 * best / ticks, best_parts
+
+
+def by_part(parts: dict[str, float]) -> str:
+    return "    by part: " + ", ".join(f"{k} {v:.1f}" for k, v in parts.items() if k != "inputs") + " us"
 
 
 def main() -> None:
@@ -97,6 +110,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--ticks-log", action="store_true", help="also write the per-tick CSV row (as `up` does)")
     ap.add_argument("--gap-ms", type=float, default=None, help="also fly the ticks this far apart, asleep in between")
+    ap.add_argument("--spin", action="store_true", help="with --gap-ms: also fly them that far apart spinning, not asleep")
     args = ap.parse_args()
     scenario = load_scenario(REPO / "scenarios" / "static_mapf.yaml", [])
     bus, clock = InMemoryBus(), Clock()
@@ -128,19 +142,37 @@ def main() -> None:
         for _ in range(n):
             agent_tick(me, node.offset, nbrs, AgentMemory.zeros(), 1.0, node.params)
 
-    def ticks_apart(k0: int, n: int) -> None:
-        for k in range(k0, k0 + n):
-            time.sleep(args.gap_ms / 1e3)  # thread CPU time does not count it
-            for j, endpoint in others.items():
-                endpoint.publish_state(state(j, k))
-            node._control(k * PERIOD_S, k, 12_000 + 10 * k)
+    def apart(gap) -> Callable[[int, int], float]:  # noqa: ANN001
+        """Ticks with ``gap()`` before each; the CPU time of the companion's tick alone (not the
+        neighbours' states published in process)."""
+        def run(k0: int, n: int) -> float:
+            cpu = 0.0
+            for k in range(k0, k0 + n):
+                gap()
+                for j, endpoint in others.items():
+                    endpoint.publish_state(state(j, k))
+                t0 = time.thread_time()
+                node._control(k * PERIOD_S, k, 12_000 + 10 * k)
+                cpu += time.thread_time() - t0
+            return cpu
+        return run
+
+    def asleep() -> None:
+        time.sleep(args.gap_ms / 1e3)
+
+    def spinning() -> None:
+        end = time.perf_counter() + args.gap_ms / 1e3
+        while time.perf_counter() < end:
+            pass
 
     ticks(0, 200)  # warm: every path taken once
-    law_us = best_us(law, args.ticks, args.repeats)
-    publish_us = best_us(publish, args.ticks, args.repeats)
-    tick_us = best_us(ticks, args.ticks, args.repeats) - publish_us
+    law_us, _ = best_us(law, args.ticks, args.repeats)
+    publish_us, _ = best_us(publish, args.ticks, args.repeats)
+    tick_us, tick_parts = best_us(ticks, args.ticks, args.repeats, node.cpu)
+    tick_us -= publish_us
     apart_ticks = max(1, min(args.ticks, int(10_000 / args.gap_ms))) if args.gap_ms else 0  # about 10 s a repeat
-    apart_us = best_us(ticks_apart, apart_ticks, args.repeats) - publish_us if args.gap_ms else None
+    apart_us, apart_parts = best_us(apart(asleep), apart_ticks, args.repeats, node.cpu) if args.gap_ms else (None, {})
+    spun_us, spun_parts = best_us(apart(spinning), apart_ticks, args.repeats, node.cpu) if args.gap_ms and args.spin else (None, {})
     node.close()
     for endpoint in others.values():
         endpoint.close()
@@ -149,9 +181,15 @@ def main() -> None:
     print(f"  the law alone (baseline)          {law_us:7.1f} us a tick  (1.00x)")
     print(f"  the whole tick, our Python        {tick_us:7.1f} us a tick  ({tick_us / law_us:.2f}x)")
     print(f"  (three neighbour states published in process, taken off: {publish_us:.1f} us)")
+    print(by_part(tick_parts))
     if apart_us is not None:
-        print(f"  the whole tick, {args.gap_ms:g} ms apart ({apart_ticks} ticks) {apart_us:7.1f} us a tick  "
+        print(f"  the whole tick, {args.gap_ms:g} ms apart, asleep {apart_us:7.1f} us a tick  "
               f"({apart_us / law_us:.2f}x; {apart_us / tick_us:.2f}x the ticks back to back)")
+        print(by_part(apart_parts))
+    if spun_us is not None:
+        print(f"  the whole tick, {args.gap_ms:g} ms apart, spinning {spun_us:7.1f} us a tick  "
+              f"({spun_us / law_us:.2f}x; {spun_us / tick_us:.2f}x the ticks back to back)")
+        print(by_part(spun_parts))
 
 
 if __name__ == "__main__":

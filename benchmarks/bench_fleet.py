@@ -7,12 +7,16 @@ Runs `mass-fleet up` once and prints, from its world.json and the companions' lo
 factor (sim seconds per wall second; 1.0 = real time) beside the in-process simulator's on the
 same scenario measured in the same run, each companion's sample-to-setpoint latency p50/p99 and
 missed control ticks, each process's resident memory (sampled from /proc while it flies), and
-the companions' CPU per tick by thread (the control loop against Zenoh's thread pools).
+the companions' CPU per tick by thread (the control loop against Zenoh's thread pools), and the
+control thread's by part of the tick, as each companion counts it over the run's ticks (waiting
+for the tick's inputs; sensing and publishing its state; waiting for and tabling the neighbours';
+the law and the setpoint; the tick log's row).
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import os
 import re
@@ -136,9 +140,13 @@ def main() -> None:
               f"{world['wall_s']:.1f} s; below 1 the simulator fell behind, and the fleet with it)")
     t0 = world["release_wall_time_s"]  # CPU while the law flies: release to the end of the run
     cpu_s = {name: cpu_between(series, t0, t0 + world["wall_s"]) for name, series in cpu.items()}
+    control_parts: list[dict[str, float]] = []
     for log in sorted((out / "logs").glob("agent-*.log")):
+        text = log.read_text()
+        if parts := re.search(r"control thread CPU ms per tick: (\{.*\})", text):
+            control_parts.append(ast.literal_eval(parts.group(1)))
         m = re.search(r"\((\d+) with missing neighbours, (\d+) missed, \d+ on stale telemetry\); sample-to-setpoint ms p50 ([\d.]+) p99 ([\d.]+)",
-                      log.read_text())
+                      text)
         if m:
             print(f"{log.stem:10s} missed ticks {m.group(2):>4s}   sample-to-setpoint p50 {m.group(3)} ms  p99 {m.group(4)} ms"
                   f"   peak RSS {peak.get(log.stem, 0) / 1024:.0f} MiB")
@@ -159,6 +167,10 @@ def main() -> None:
         per_agent_tick_ms = {k: 1e3 * v / len(agents) / world["ticks"] for k, v in sorted(by_thread.items(), key=lambda kv: -kv[1])}
         print("  a companion's tick by thread (main = the control loop; rx, tx, app, acc, net = Zenoh's pools): "
               + ", ".join(f"{k} {v:.2f} ms" for k, v in per_agent_tick_ms.items() if v >= 0.005))
+    if control_parts:  # each companion counts its own, over the run's ticks
+        mean = {k: sum(p.get(k, 0.0) for p in control_parts) / len(control_parts) for k in control_parts[0]}
+        print("  the control thread's tick by part (the companions' own count, mean): "
+              + ", ".join(f"{k} {v:.3f} ms" for k, v in mean.items()))
     print(f"output kept in {out}")
 
 

@@ -262,6 +262,9 @@ class AgentNode:
         wait for the neighbours' states of the tick)."""
         self.timing = {"inputs": 0.0, "sense_publish": 0.0, "neighbours": 0.0, "law_send": 0.0}
         """Wall seconds spent per part of the run's ticks (logged at the end: where latency goes)."""
+        self.cpu = {**dict.fromkeys(self.timing, 0.0), "tick_log": 0.0}
+        """This thread's CPU seconds per part of the run's ticks (logged at the end: where a tick's
+        cost goes; ``inputs`` is the wait for the tick's telemetry, or in realtime for its deadline)."""
         self.form: FormChoice | None = None
         """The setpoint form, chosen once the autopilot is known (after bring-up)."""
         self.reference = ReferenceModel(scenario.fleet.limits.speed_max_m_s, REFERENCE_LEASH_M, REFERENCE_TRIM_PER_S)
@@ -465,6 +468,7 @@ class AgentNode:
                  truth_t_s: float | None = None) -> None:
         """One tick of the law from the current telemetry and the truth at ``truth_t_s`` (default
         ``t_s``); sends the setpoint."""
+        c_a = time.thread_time()
         self._check_offboard()
         t_a = self.clock()
         pos, vel, down = self._position(now_s)
@@ -482,7 +486,7 @@ class AgentNode:
             consensus_error=(float(e[0]), float(e[1])), scale=self.scale, phase=int(AgentPhase.RUN),
         ))
         self.seq += 1
-        t_b = self.clock()
+        t_b, c_b = self.clock(), time.thread_time()
         if tick is not None:
             missing = self.bus.wait_neighbours_at(tick, self.cfg.neighbour_timeout_s,
                                                   leader=self.i != 1 and 1 not in self.slots)
@@ -497,7 +501,7 @@ class AgentNode:
             if fresh:
                 self.worst_age_s = max(self.worst_age_s, max(fresh))
         scale = self._leader_scale(tick)
-        t_c = self.clock()
+        t_c, c_c = self.clock(), time.thread_time()
         me = Perception(pos, law_vel, reading.psi, reading.source_range_m, reading.obstacle_centres_m,
                         reading.obstacle_radii_m, reading.perceived)
         out = agent_tick(me, self.offset, nbrs, self.memory, scale, self.params)
@@ -511,7 +515,7 @@ class AgentNode:
         u = out.accel_m_s2
         sent = self._send(u, vel, down, stamp_ms)
         self.ticks += 1
-        t_d = self.clock()
+        t_d, c_d = self.clock(), time.thread_time()
         if self.tick_log is not None:
             ages = [t_s - snapshot[j].state.t_s if j in snapshot else None for j in self.slots]
             self.tick_log.record(t_s, -1 if tick is None else tick, self.phase.label, pos, vel, u, sent, scale, live, ages)
@@ -519,6 +523,11 @@ class AgentNode:
         self.timing["sense_publish"] += t_b - t_a
         self.timing["neighbours"] += t_c - t_b
         self.timing["law_send"] += t_d - t_c
+        cpu = self.cpu
+        cpu["sense_publish"] += c_b - c_a
+        cpu["neighbours"] += c_c - c_b
+        cpu["law_send"] += c_d - c_c
+        cpu["tick_log"] += time.thread_time() - c_d
 
     def _drag(self, params: dict[str, float | None]) -> tuple[float, str]:
         """The linear drag the reference form feeds forward, and where it came from."""
@@ -578,7 +587,7 @@ class AgentNode:
             return (p := self.client.position) is not None and p.time_boot_ms >= ticks.stamp_ms
 
         while True:
-            t_wait = self.clock()
+            t_wait, c_wait = self.clock(), time.thread_time()
             self._wait(lambda: tick_in() or finished(), self.cfg.neighbour_timeout_s * 5, f"telemetry of tick {ticks.k}")
             # the telemetry first: a tick's datagram is in our socket before the world can say the
             # run is over (it says so after the leader's state of that tick, or after stepping its
@@ -592,6 +601,7 @@ class AgentNode:
             assert p is not None
             ticks.catch_up(p.time_boot_ms)  # a tick the world stepped on without us (it waited out its loss timeout)
             self.timing["inputs"] += self.clock() - t_wait
+            self.cpu["inputs"] += time.thread_time() - c_wait
             self._control(ticks.k * self.params.period_s, ticks.k, ticks.stamp_ms)
             ticks.next()
 
@@ -612,11 +622,13 @@ class AgentNode:
         k = max(0, int(first.t_s / period))  # a restarted companion joins at the fleet's current tick
         while True:
             deadline = release + k * period
+            c_wait = time.thread_time()
             while (left := deadline - self.clock()) > 0:
                 self.client.poll()
                 self._select(left)
             self.client.poll()
             self.client.check_alive()
+            self.cpu["inputs"] += time.thread_time() - c_wait
             tick = self.bus.latest_tick()
             if tick is not None and tick.finished:
                 return
@@ -658,6 +670,8 @@ class AgentNode:
                      "sample-to-setpoint ms p50 %.3f p99 %.3f; worst neighbour age %.4f s; ms per tick: %s", self.i, self.ticks,
                      self.degraded_ticks, self.missed_ticks, self.stale_telemetry_ticks, np.percentile(lat, 50), np.percentile(lat, 99), self.worst_age_s,
                      {k: round(1e3 * v / max(self.ticks, 1), 3) for k, v in self.timing.items()})
+            log.info("agent %d: control thread CPU ms per tick: %s", self.i,
+                     {k: round(1e3 * v / max(self.ticks, 1), 4) for k, v in self.cpu.items()})
             if self._flies_reference:
                 ref = self.reference
                 log.info("agent %d: reference tracking %s", self.i, json.dumps(

@@ -149,9 +149,9 @@ def test_that_a_lockstep_tick_flies_the_law_and_does_not_wait_for_a_dead_neighbo
     vel_ned, accel_ned = law_setpoint(scenario, pos, vel, -9.5, 0.03, 0.03, states, scale=0.9)
     try:
         # when it flies
-        started = time.monotonic()
+        started, cpu_before = time.monotonic(), time.thread_time()
         node.run_lockstep(first)
-        waited_s = time.monotonic() - started
+        waited_s, cpu_s = time.monotonic() - started, time.thread_time() - cpu_before
         # then one setpoint, stamped with the tick's vehicle time, is the law's for that tick
         assert [sp.time_boot_ms for sp in vehicle.setpoints] == [12_000]
         assert_vec_close(vehicle.setpoints[0].vel_ned, vel_ned, atol=1e-12)
@@ -164,6 +164,12 @@ def test_that_a_lockstep_tick_flies_the_law_and_does_not_wait_for_a_dead_neighbo
         assert waited_s < config.neighbour_timeout_s / 2
         assert (node.ticks, node.degraded_ticks) == (1, 1)
         assert watcher.statuses()[ME].text == "2 of 3 neighbours"
+        # and the control thread's CPU is counted by part of the tick, each part once: the parts
+        # that compute took some, and together no more than the thread spent in the run
+        assert set(node.cpu) == {"inputs", "sense_publish", "neighbours", "law_send", "tick_log"}
+        assert min(node.cpu.values()) >= 0.0
+        assert node.cpu["sense_publish"] > 0.0 and node.cpu["law_send"] > 0.0
+        assert sum(node.cpu.values()) <= cpu_s
     finally:
         for endpoint in (one, three, world, watcher):
             endpoint.close()
