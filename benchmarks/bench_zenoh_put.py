@@ -40,22 +40,29 @@ def spin(gap_s: float) -> None:
         pass
 
 
-def put_us(publisher: zenoh.Publisher, subscriber: zenoh.Subscriber, puts: int, repeats: int,
-           gap: Callable[[], None] | None) -> float:
-    """Best of ``repeats``: the caller's thread CPU per put, ``gap()`` between puts."""
+def best_us(send: Callable[[], object], calls: int, repeats: int, gap: Callable[[], None] | None,
+            after_repeat: Callable[[], None] = lambda: None) -> float:
+    """Best of ``repeats``: the caller's thread CPU per ``send()``, ``gap()`` before each."""
     best = float("inf")
     for _ in range(repeats):
         used = 0.0
-        for _ in range(puts):
+        for _ in range(calls):
             if gap is not None:
                 gap()
             t0 = time.thread_time()
-            publisher.put(PAYLOAD)
+            send()
             used += time.thread_time() - t0
-        while subscriber.try_recv() is not None:  # each repeat starts with the queue empty
-            pass
-        best = min(best, used / puts)
+        after_repeat()
+        best = min(best, used / calls)
     return 1e6 * best
+
+
+def put_us(publisher: zenoh.Publisher, subscriber: zenoh.Subscriber, puts: int, repeats: int,
+           gap: Callable[[], None] | None) -> float:
+    def drain() -> None:  # each repeat starts with the queue empty
+        while subscriber.try_recv() is not None:
+            pass
+    return best_us(lambda: publisher.put(PAYLOAD), puts, repeats, gap, drain)
 
 
 def sendto_us(puts: int, repeats: int, gap: Callable[[], None] | None) -> float:
@@ -75,23 +82,14 @@ def sendto_us(puts: int, repeats: int, gap: Callable[[], None] | None) -> float:
 
     thread = threading.Thread(target=read, name="bench reader")
     thread.start()
-    best = float("inf")
+    address = reader.getsockname()
     try:
-        for _ in range(repeats):
-            used = 0.0
-            for _ in range(puts):
-                if gap is not None:
-                    gap()
-                t0 = time.thread_time()
-                writer.sendto(PAYLOAD, reader.getsockname())
-                used += time.thread_time() - t0
-            best = min(best, used / puts)
+        return best_us(lambda: writer.sendto(PAYLOAD, address), puts, repeats, gap)
     finally:
         done.set()
         thread.join()
         reader.close()
         writer.close()
-    return 1e6 * best
 
 
 def print_gaps(label: str, measure: Callable[[int, Callable[[], None] | None], float], puts: int,
