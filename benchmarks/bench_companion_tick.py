@@ -7,7 +7,8 @@ against a fake vehicle, so no socket, no Zenoh and no other process is in the fi
 is the tick's own Python (sensors and truth, the state's encode and decode, the neighbours' table,
 the law, the setpoint, with ``--ticks-log`` the per-tick CSV row). The three neighbours' states
 are published in the same process each tick, and that cost is measured alone and taken off.
-Baseline, in the same run: the law alone (``core.law.agent_tick``) on the same inputs. Each
+Baseline, in the same run: the law alone (``core.law.agent_tick``) on the same inputs. The kernels
+run interpreted, as in a companion (``MASS_FLEET_JIT=0`` unless set). Each
 figure is the best of ``--repeats`` (thread CPU time), the least a shared machine lets through.
 
 ``--gap-ms G`` also flies the ticks G ms apart, asleep in between as a realtime companion is (a
@@ -21,6 +22,7 @@ own thread CPU time is counted in either.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -30,6 +32,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+os.environ.setdefault("MASS_FLEET_JIT", "0")  # the kernels interpreted, as `mass-fleet agent` runs them (core/jit.py)
 
 import numpy as np
 

@@ -35,6 +35,7 @@ from mass_fleet.agent.setpoints import FormChoice, ReferenceModel, SetpointForm,
 from mass_fleet.agent.sensor import SimulatedSensors
 from mass_fleet.agent.tick_log import TickLog
 from mass_fleet.comms.bus import Bus, Clock
+from mass_fleet.comms.endpoint_base import Received
 from mass_fleet.comms.messages import AgentPhase, AgentState, ClockTick
 from mass_fleet.comms.plausibility import PlausibilityLimits
 from mass_fleet.config import build
@@ -430,10 +431,12 @@ class AgentNode:
             pos, vel = propagate(pos, vel, np.array(self._last_u), age, self._propagation_limit_s)
         return pos, vel, p.down_m
 
-    def _leader_scale(self, tick: int | None) -> float:
+    def _leader_scale(self, tick: int | None, snapshot: dict[int, Received]) -> float:
+        """The formation scale the leader last sent (in lockstep: of this tick), from this tick's
+        ``snapshot`` when the leader is a neighbour."""
         if self.i == 1:
             return self.scale
-        r = self.bus.snapshot().get(1) if 1 in self.slots else self.bus.leader()
+        r = snapshot.get(1) if 1 in self.slots else self.bus.leader()
         if r is not None and (tick is None or r.state.tick == tick):
             self.scale = r.state.scale
         return self.scale
@@ -500,13 +503,13 @@ class AgentNode:
             fresh = [a for a in ages if a <= self.s.fleet.max_age_s]
             if fresh:
                 self.worst_age_s = max(self.worst_age_s, max(fresh))
-        scale = self._leader_scale(tick)
+        scale = self._leader_scale(tick, snapshot)
         t_c, c_c = self.clock(), time.thread_time()
         me = Perception(pos, law_vel, reading.psi, reading.source_range_m, reading.obstacle_centres_m,
                         reading.obstacle_radii_m, reading.perceived)
         out = agent_tick(me, self.offset, nbrs, self.memory, scale, self.params)
         self.memory = out.memory
-        live = int(nbrs.valid.sum())
+        live = int(np.count_nonzero(nbrs.valid))
         if live < 2 or missing:
             self.degraded_ticks += 1
             if self.clock() - self._last_status > 1.0:

@@ -187,14 +187,18 @@ def agent_tick(
     def f(a: object, dtype: type) -> np.ndarray:
         return kernel_array(np.ascontiguousarray(a, dtype=dtype))
 
+    def pairs(a: object) -> np.ndarray:
+        """``a`` as (N, 2) floats (a method call: ``np.reshape`` costs a Python layer more a call)."""
+        return kernel_array(np.ascontiguousarray(a, dtype=float).reshape(-1, 2))
+
     ux, uy, gx, gy, ghx, ghy, ex, ey, ok = agent_tick_kernel(
         f(me.position_m, dtype=float), f(me.velocity_m_s, dtype=float), float(me.psi), float(me.source_range_m),
-        f(np.reshape(me.obstacle_centres_m, (-1, 2)), dtype=float), f(me.obstacle_radii_m, dtype=float),
+        pairs(me.obstacle_centres_m), f(me.obstacle_radii_m, dtype=float),
         f(me.obstacle_perceived, dtype=bool), f(offset_m, dtype=float),
-        f(np.reshape(neighbours.sample_positions_m, (-1, 2)), dtype=float), f(neighbours.psi, dtype=float),
-        f(np.reshape(neighbours.positions_now_m, (-1, 2)), dtype=float),
-        f(np.reshape(neighbours.consensus_errors, (-1, 2)), dtype=float),
-        f(np.reshape(neighbours.offsets_m, (-1, 2)), dtype=float), f(neighbours.valid, dtype=bool),
+        pairs(neighbours.sample_positions_m), f(neighbours.psi, dtype=float),
+        pairs(neighbours.positions_now_m),
+        pairs(neighbours.consensus_errors),
+        pairs(neighbours.offsets_m), f(neighbours.valid, dtype=bool),
         f(memory.filtered_gradient, dtype=float), f(memory.estimate, dtype=float), float(scale), params,
     )
     memory = AgentMemory(np.array((gx, gy)), np.array((ghx, ghy)), np.array((ex, ey)))
