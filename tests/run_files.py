@@ -10,35 +10,13 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 FOXGLOVE_TOPICS = {"/scene": "foxglove.SceneUpdate", "/paths": "foxglove.SceneUpdate", "/tf": "foxglove.FrameTransforms",
                    "/log": "foxglove.Log"}
-
-
-def conforms(value: Any, schema: dict[str, Any], where: str = "$") -> list[str]:
-    """What of ``value`` breaks the JSON Schema subset run.mcap uses (type, properties, required, items)."""
-    kinds = schema.get("type")
-    if kinds is not None:
-        names = kinds if isinstance(kinds, list) else [kinds]
-        python = {"object": dict, "array": list, "string": str, "boolean": bool, "null": type(None)}
-        ok = any((isinstance(value, (int, float)) and not isinstance(value, bool)) if k == "number"
-                 else (isinstance(value, int) and not isinstance(value, bool)) if k == "integer"
-                 else isinstance(value, python[k]) for k in names)
-        if not ok:
-            return [f"{where}: {value!r} is not {kinds}"]
-    problems = []
-    if isinstance(value, dict):
-        problems += [f"{where}: no {k}" for k in schema.get("required", []) if k not in value]
-        for k, sub in schema.get("properties", {}).items():
-            if k in value:
-                problems += conforms(value[k], sub, f"{where}.{k}")
-    if isinstance(value, list) and "items" in schema:
-        for i, item in enumerate(value):
-            problems += conforms(item, schema["items"], f"{where}[{i}]")
-    return problems
 
 
 @dataclass
@@ -56,23 +34,34 @@ class McapRun:
 
 
 def read_mcap(path: Path) -> McapRun:
+    """Every message of ``path``, each checked against its channel's JSON Schema by a validator
+    compiled once per schema (fastjsonschema: a whole run's 50 000-odd messages in well under a
+    second, where an interpreted check took seconds)."""
+    import fastjsonschema
+    import orjson
     from mcap.reader import make_reader
 
     run = McapRun()
+    validators: dict[int, Callable[[Any], Any]] = {}
     with path.open("rb") as fh:
         reader = make_reader(fh)
-        checked: dict[int, dict[str, Any]] = {}
-        for schema, channel, message in reader.iter_messages(log_time_order=True):
+        for schema, channel, message in reader.iter_messages(log_time_order=False):  # file order: sorted below
             run.schemas[channel.topic] = schema.name
             run.encodings.add((schema.encoding, channel.message_encoding))
-            decoded = json.loads(message.data)
-            if schema.id not in checked:
-                checked[schema.id] = json.loads(schema.data)
+            decoded = orjson.loads(message.data)
+            if schema.id not in validators:
+                validators[schema.id] = fastjsonschema.compile(json.loads(schema.data))
             if len(run.problems) < 20:
-                run.problems += conforms(decoded, checked[schema.id], channel.topic)
+                try:
+                    validators[schema.id](decoded)
+                except fastjsonschema.JsonSchemaValueException as exc:
+                    run.problems.append(f"{channel.topic}: {exc.message}")
             run.messages.setdefault(channel.topic, []).append((message.log_time, decoded))
         run.attachments = {a.name: a.data for a in reader.iter_attachments()}
         run.metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+    for messages in run.messages.values():
+        # log-time order, ties in file order: what mcap's own log_time_order gives, without its heap
+        messages.sort(key=lambda m: m[0])
     return run
 
 

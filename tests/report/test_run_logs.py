@@ -153,3 +153,31 @@ def test_that_a_fleet_run_writes_them_too_with_each_companions_ticks(scenario, t
     assert len(run.messages["/agent2/control"]) == len(control) - 9
     assert [m["message"] for _, m in run.messages["/log"] if m["level"] == 3] == ["agent 2: no control tick for 1.00 s"]
     assert read_mcap(tmp_path / "run.mcap").messages["/agent2/control"][0][1]["neighbour_ages_s"] == {"agent1": 0.0, "agent3": 0.0}
+
+
+def test_that_reading_an_mcap_back_names_each_message_that_breaks_its_schema(tmp_path: Path) -> None:
+    from mcap.writer import Writer
+
+    from mass_fleet.report.foxglove_schemas import SCHEMAS, log_message, schema_bytes
+
+    # given a foxglove.Log channel with one good message, one whose level is past the schema's
+    # maximum and one without its text
+    good = log_message(1_000_000_000, "info", "agent 1 reached the source", "world")
+    too_high = {**good, "level": 9}
+    no_text = {k: v for k, v in good.items() if k != "message"}
+    with (tmp_path / "run.mcap").open("wb") as fh:
+        writer = Writer(fh)
+        writer.start()
+        schema = writer.register_schema("foxglove.Log", "jsonschema", schema_bytes("foxglove.Log", SCHEMAS["foxglove.Log"]))
+        channel = writer.register_channel("/log", "json", schema)
+        for k, message in enumerate((good, too_high, no_text)):
+            writer.add_message(channel, log_time=k, data=json.dumps(message).encode(), publish_time=k)
+        writer.finish()
+    # when it is read back
+    run = read_mcap(tmp_path / "run.mcap")
+    # then every message is there, and the two bad ones are named, each for what it breaks
+    assert len(run.messages["/log"]) == 3
+    assert len(run.problems) == 2, run.problems
+    assert "level" in run.problems[0] and "5" in run.problems[0], run.problems
+    assert "message" in run.problems[1], run.problems
+    assert all(p.startswith("/log: ") for p in run.problems)
