@@ -11,6 +11,7 @@ source:
 obstacles:
   - {name: O1, centre_m: [12.0, -6.0], radius_m: 3.0}
 fleet:
+  altitude_m: 4.0  # not the default 10: the law is planar, and a realtime test climbs and lands in wall time
   formation_m: [[0.0, 0.0], [4.0, 0.0], [-2.0, 3.464102], [-2.0, -3.464102]]
   start_m: [0.0, 0.0]
   edges: [[1, 2], [1, 3], [1, 4], [2, 3], [3, 4], [4, 2]]

@@ -56,10 +56,6 @@ DONE_MARGIN_TICKS = 50
 """A second of flight at the small fleet's 50 Hz."""
 
 
-LOW = ("--set", "fleet.altitude_m=4")
-"""Both fleets climb and land 4 m, not the scenario's 10: the law is planar, and the climb before
-the release and the landing after the end are paced on the wall clock (world/conductor.py's
-PRE_RELEASE_SPEEDUP), so it is time saved twice (60 -> 52 s for the test)."""
 FLEET_NICE = 10
 """Both fleets fly at this CPU niceness; the attacker and the Zenoh router (this process) at the
 test's: with the router niced too, payloads the attacker had sent were still in the router's queues
@@ -86,7 +82,7 @@ def fly(out: Path, router: str, fuzzer: FleetFuzzer | None = None) -> dict:
     attacking it from a thread (the fleet then at ATTACKED_SPEEDUP); its result.json."""
     pace = [] if fuzzer is None else ["--speedup", f"{ATTACKED_SPEEDUP:g}"]
     try:
-        done = up(SCENARIO, out, "lockstep", "--no-mcap", "--zenoh-router", router, *LOW, *pace, on_start=fuzzer,
+        done = up(SCENARIO, out, "lockstep", "--no-mcap", "--zenoh-router", router, *pace, on_start=fuzzer,
                   nice=FLEET_NICE)
     finally:
         if fuzzer is not None:

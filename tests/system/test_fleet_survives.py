@@ -27,8 +27,6 @@ from mass_fleet.launch.ports import reserve_udp_block
 pytestmark = pytest.mark.slow
 
 SMALL = Path(__file__).resolve().parent / "small_fleet.yaml"
-LOW = ("--set", "fleet.altitude_m=4")
-"""Climb and land 4 m instead of 10: the same law, ten seconds less of every test."""
 LONGER = ("--set", "source.start_m=[40.0, 8.0]")
 """Source 40 m away (~30 s): room for a fault and a recovery before the capture."""
 COM_OF_LOSS_T_S = 1.0  # PX4's default, the stub's too
@@ -58,7 +56,7 @@ def test_that_a_companion_killed_in_flight_fails_safe_and_rejoins_when_restarted
     seen: dict[str, float] = {}
     kill_agent_4 = kill_at(5.0, "agent-4", seen, group=False)
     # given a running fleet whose agent 4 companion is killed 5 s after release (restarts allowed)
-    done = up(SMALL, out, "realtime", "--restart-agents", "1", *LOW, *LONGER, on_start=kill_agent_4)
+    done = up(SMALL, out, "realtime", "--restart-agents", "1", *LONGER, on_start=kill_agent_4)
     # then the fleet still reached the source, and the run says what happened
     assert done.returncode == 0, done.stderr[-3000:]
     result = result_of(out)
@@ -104,7 +102,7 @@ def test_that_external_px4_vehicles_are_flown_at_their_urls_over_a_lossy_jittery
         companion_ports = [int(u.rsplit(":", 1)[1]) for u in stubs.urls]
         with LossyRelay([relay_base + i for i in range(4)], companion_ports, loss=0.10, jitter_s=0.020, seed=1) as relay:
             # when `up --vehicles external` flies them (their URLs and origins in fleet.vehicles)
-            done = up(SMALL, out, "realtime", "--vehicles", "external", *LOW,
+            done = up(SMALL, out, "realtime", "--vehicles", "external",
                       "--set", f"fleet.vehicles.urls=[{', '.join(stubs.urls)}]",
                       "--set", f"fleet.vehicles.origins_m=[{', '.join(f'[{n}, {e}]' for n, e in origins)}]")
             counts = relay.counts
@@ -181,7 +179,7 @@ def test_that_agents_reconnect_after_a_zenoh_router_restart(tmp_path):
 
     try:
         # given a fleet connected through an outside router that is killed and restarted 5 s after release
-        done = up(SMALL, out, "realtime", "--zenoh-router", router.endpoint, *LOW, on_start=restart_router)
+        done = up(SMALL, out, "realtime", "--zenoh-router", router.endpoint, on_start=restart_router)
     finally:
         router.stop()
     # then every agent's state came back through the new router, and the fleet reached the source
@@ -203,7 +201,7 @@ def test_that_losing_the_leader_for_good_ends_the_run_at_once_with_a_result(tmp_
     out = tmp_path / "run"
     seen: dict[str, float] = {}
     # given a fleet whose leader's companion is killed 2 s after release, with no restarts allowed
-    done = up(SMALL, out, "realtime", *LOW, on_start=kill_at(2.0, "agent-1", seen, group=False))
+    done = up(SMALL, out, "realtime", on_start=kill_at(2.0, "agent-1", seen, group=False))
     # then the run fails there, naming the leader (the capture is agent 1's: the rest flying on to
     # the duration would be for nothing), and keeps its data
     assert done.returncode == 1
@@ -222,7 +220,7 @@ def test_that_a_vehicle_simulator_crash_is_reported_and_the_run_ends_with_a_resu
     seen: dict[str, float] = {}
     crash_vehicles = kill_at(5.0, "sim-vehicles", seen, group=True)
     # given a fleet whose vehicle simulator is killed (SIGKILL) 5 s after release
-    done = up(SMALL, out, "realtime", *LOW, *LONGER, on_start=crash_vehicles)
+    done = up(SMALL, out, "realtime", *LONGER, on_start=crash_vehicles)
     # then the run fails, says what happened and what the companions reported, and keeps its data
     assert done.returncode == 1
     assert "sim-vehicles exited with code -9 during the run" in done.stderr, done.stderr[-2000:]

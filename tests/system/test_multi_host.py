@@ -37,9 +37,6 @@ from netns_lan import SUBNET, Host, HostProcess, LinkCounters, NetnsLan, netns_u
 CAPTURE = Path(__file__).resolve().parent / "netns_capture.py"
 
 SCENARIO = Path(__file__).resolve().parent / "small_fleet.yaml"
-LOW = ("--set", "fleet.altitude_m=4")
-"""Climb and land 4 m instead of the scenario's 10: the law is planar, and each flight is some ten
-seconds shorter (as tests/system/test_fleet_survives.py flies)."""
 STATE_BYTES = 92
 """An AgentState on the wire (docs/comms.md): the least each forwarded state adds to a link's bytes."""
 FLEET_DEADLINE_S = 420
@@ -159,10 +156,10 @@ def _fly(lan: NetnsLan, out: Path, fleet: str, spawns: tuple[tuple[float, float]
             agents[i] = host.start(f"agent-{i}", _cli(
                 "agent", str(SCENARIO), "--id", str(i), "--fleet", fleet, "--zenoh", on_lan,
                 "--vehicle", f"udpin://127.0.0.1:{base + k}", "--clock", "realtime",
-                f"--spawn={spawns[i - 1][0]:g},{spawns[i - 1][1]:g}", *LOW, *secret_args))
+                f"--spawn={spawns[i - 1][0]:g},{spawns[i - 1][1]:g}", *secret_args))
     # the world on A, through the router's loopback listener
     world = a.start("world", _cli("world", str(SCENARIO), "--fleet", fleet, "--zenoh", on_loopback,
-                                  "--clock", "realtime", "--out", str(out / "world"), *LOW, *secret_args))
+                                  "--clock", "realtime", "--out", str(out / "world"), *secret_args))
     # the world ends the run, the agents land and exit, then the world exits: nothing else may end
     ours = {router, world, *vehicles, *agents.values()}
     deadline = time.monotonic() + FLEET_DEADLINE_S
