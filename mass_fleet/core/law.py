@@ -188,7 +188,7 @@ def agent_tick(
         return kernel_array(np.ascontiguousarray(a, dtype=dtype))
 
     def pairs(a: object) -> np.ndarray:
-        """``a`` as (N, 2) floats (a method call: ``np.reshape`` costs a Python layer more a call)."""
+        """``a`` as (N, 2) floats (``ndarray.reshape``: ``np.reshape`` adds a Python call to each)."""
         return kernel_array(np.ascontiguousarray(a, dtype=float).reshape(-1, 2))
 
     ux, uy, gx, gy, ghx, ghy, ex, ey, ok = agent_tick_kernel(
